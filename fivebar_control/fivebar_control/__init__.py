@@ -1,0 +1,1 @@
+"""Trajectory generation, supervisor, CTC and virtual-constraint control (ROS-free core), nodes and CLI."""

@@ -1,0 +1,18 @@
+from setuptools import setup
+
+package_name = "fivebar_msgs_py"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=[package_name],
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{package_name}"]),
+        (f"share/{package_name}", ["package.xml"]),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    description="Interface contract of the five-bar cell (topics, QoS, joint names, layouts, conversions)",
+    license="Apache-2.0",
+    entry_points={"console_scripts": []},
+)

@@ -1,0 +1,28 @@
+# NOMINAL DexTAR-like parameters of the five-bar cell.
+#
+# These are NOT identified values: Mecademic's identified DexTAR parameters are not public.
+# They are the nominal values of the project's issue tracker, in the identified-model form of the
+# paper's eqs. 37-38 (actuated-link inertias ZZ, platform point mass m, actuator friction).
+# Every other value in the project derives from this one file. SI units throughout.
+label: nominal
+geometry:
+  actuated_joint_distance_m: 0.118   # a, between A11 and A21
+  link_length_m: 0.09                # l, all four links
+  working_mode: elbows_out           # leg branches of the inverse kinematics
+dynamics:
+  actuated_link_inertia_kgm2: [6.5e-3, 6.5e-3]   # ZZ1, ZZ2 about the actuator axes
+  platform_mass_kg: 0.15                          # m, lumped at A13
+  viscous_friction_Nms_per_rad: [2.0e-4, 2.0e-4]  # f = fv*qd + fc*tanh(qd/vc)
+  coulomb_friction_Nm: [2.0e-3, 2.0e-3]
+  coulomb_velocity_scale_rad_s: 0.01
+  gravity_mps2: 9.81                              # along -z; the mechanism moves in the horizontal plane
+actuators:
+  torque_limit_Nm: [2.0, 2.0]
+sensors:
+  encoder_resolution_rad: 5.992e-6        # 2**20 counts per revolution
+  velocity_resolution_rad_s: 1.0e-4
+  joint_position_noise_std_rad: 0.0
+  joint_velocity_noise_std_rad_s: 0.0
+  imu_accel_noise_std_mps2: 0.02
+  imu_gyro_noise_std_rad_s: 1.0e-3
+  seed: 0

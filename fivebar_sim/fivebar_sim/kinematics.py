@@ -1,0 +1,174 @@
+"""Closed-form kinematics of the five-bar (paper §VI-A, Fig. 4).
+
+Frame: A11 = (-a/2, 0), A21 = (a/2, 0); actuated angles q11, q21 from the x axis; elbows
+A_i2 = A_i1 + l (cos q_i1, sin q_i1); platform A13 = x. Passive angles (eq. 40 convention):
+q12 = angle of A12->A13 minus q11, q22 = angle of A22->A13 minus q21, q13 = (q21 + q22) - (q11 + q12),
+so beta = q11 + q12 + q13 = q21 + q22.
+
+Loop closure phi_i = (|x - A_i2(q_i1)|^2 - l^2) / 2 = 0 gives eq. 1, A xd + B qd = 0, with
+A = [(x - A12)^T; (x - A22)^T] and B = diag(-(x - A_i2) . dA_i2/dq_i1) = diag(-l^2 sin q_i2).
+Type 2 (A singular) <=> sin q13 = 0: the distal links are aligned. Type 1 (B singular) <=> sin q_i2 = 0.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .parameters import FiveBarParameters
+
+
+class UnreachableError(ValueError):
+    """A platform position that no configuration of the requested working mode reaches."""
+
+
+def wrap_angle(angle: float) -> float:
+    """Angle in (-pi, pi]."""
+    return math.atan2(math.sin(angle), math.cos(angle))
+
+
+class FiveBarKinematics:
+    """Geometry of one five-bar; all methods take and return SI floats or small numpy arrays."""
+
+    def __init__(self, params: FiveBarParameters):
+        self.a = params.actuated_joint_distance_m
+        self.l = params.link_length_m
+        self.base = ((-self.a / 2.0, 0.0), (self.a / 2.0, 0.0))
+        self.branches = params.working_mode_branches
+
+    # ---- positions -------------------------------------------------------------------------
+    def elbows(self, q11: float, q21: float) -> tuple[float, float, float, float]:
+        """(A12x, A12y, A22x, A22y) [m]."""
+        l, (b1, b2) = self.l, self.base
+        return (b1[0] + l * math.cos(q11), l * math.sin(q11),
+                b2[0] + l * math.cos(q21), l * math.sin(q21))
+
+    def chain_tips(self, q11: float, q12: float, q21: float, q22: float) -> tuple[float, float, float, float]:
+        """Platform position reached by chain 1 and by chain 2 as open serial chains [m]."""
+        e1x, e1y, e2x, e2y = self.elbows(q11, q21)
+        l = self.l
+        return (e1x + l * math.cos(q11 + q12), e1y + l * math.sin(q11 + q12),
+                e2x + l * math.cos(q21 + q22), e2y + l * math.sin(q21 + q22))
+
+    def inverse_kinematics(self, x: float, y: float, branches: tuple[int, int] | None = None) -> tuple[float, float]:
+        """Actuated angles (q11, q21) [rad] for platform (x, y) in a working mode (default: the configured one)."""
+        branches = branches or self.branches
+        out = []
+        for (bx, by), branch, leg in zip(self.base, branches, (1, 2)):
+            dx, dy = x - bx, y - by
+            dist = math.hypot(dx, dy)
+            if not (0.0 < dist < 2.0 * self.l):
+                raise UnreachableError(
+                    f"platform ({x:.4f}, {y:.4f}) m is out of reach of leg {leg}: distance {dist:.4f} m "
+                    f"to its actuated joint, reachable range (0, {2 * self.l:.4f}) m")
+            out.append(math.atan2(dy, dx) + branch * math.acos(dist / (2.0 * self.l)))
+        return out[0], out[1]
+
+    def forward_kinematics(self, q11: float, q21: float, assembly_mode: int) -> tuple[float, float]:
+        """Platform (x, y) [m] from the actuated angles in an assembly mode (+1: sin q13 > 0)."""
+        e1x, e1y, e2x, e2y = self.elbows(q11, q21)
+        mx, my = 0.5 * (e1x + e2x), 0.5 * (e1y + e2y)
+        ux, uy = e2x - e1x, e2y - e1y
+        half = 0.5 * math.hypot(ux, uy)
+        if half >= self.l or half == 0.0:
+            raise UnreachableError(f"actuated angles ({q11:.4f}, {q21:.4f}) rad close no loop "
+                                   f"(elbow distance {2 * half:.4f} m, links {self.l} m)")
+        h = math.sqrt(self.l ** 2 - half ** 2)
+        nx, ny = -uy / (2 * half), ux / (2 * half)  # unit normal to the elbow line, left of A12->A22
+        # left of A12->A22 gives e1 x e2 > 0, i.e. sin q13 > 0
+        s = 1.0 if assembly_mode > 0 else -1.0
+        return mx + s * h * nx, my + s * h * ny
+
+    def passive_angles(self, q11: float, q21: float, x: float, y: float) -> tuple[float, float, float]:
+        """(q12, q22, q13) [rad] of eq. 40 for a closed configuration."""
+        e1x, e1y, e2x, e2y = self.elbows(q11, q21)
+        th1 = math.atan2(y - e1y, x - e1x)
+        th2 = math.atan2(y - e2y, x - e2x)
+        return wrap_angle(th1 - q11), wrap_angle(th2 - q21), wrap_angle(th2 - th1)
+
+    # ---- first and second order ------------------------------------------------------------
+    def matrices(self, x: float, y: float, q11: float, q21: float) -> tuple[np.ndarray, np.ndarray]:
+        """A and B of eq. 1 (A xd + B qd = 0) [m], [m^2/rad]."""
+        e1x, e1y, e2x, e2y = self.elbows(q11, q21)
+        l = self.l
+        A = np.array([[x - e1x, y - e1y], [x - e2x, y - e2y]])
+        B = np.array([[-((x - e1x) * -l * math.sin(q11) + (y - e1y) * l * math.cos(q11)), 0.0],
+                      [0.0, -((x - e2x) * -l * math.sin(q21) + (y - e2y) * l * math.cos(q21))]])
+        return A, B
+
+    def constraint_bias(self, x: float, y: float, xd: float, yd: float,
+                        q11: float, q21: float, qd11: float, qd21: float) -> np.ndarray:
+        """Adot xd + Bdot qd [m^2/s^2]: the time derivative of eq. 1 is A xdd + B qdd + this = 0."""
+        l = self.l
+        out = np.empty(2)
+        for i, (q, qd) in enumerate(((q11, qd11), (q21, qd21))):
+            bx = self.base[i][0]
+            ex, ey = bx + l * math.cos(q), l * math.sin(q)
+            rx, ry = x - ex, y - ey                                  # x - A_i2
+            vx, vy = xd + l * math.sin(q) * qd, yd - l * math.cos(q) * qd  # xd - d(A_i2)/dt
+            # d/dt[(x - P) . (xd - Pd)] - (x - P) . (xdd - P' qdd) = |xd - Pd|^2 - (x - P) . P'' qd^2
+            out[i] = vx * vx + vy * vy + (rx * l * math.cos(q) + ry * l * math.sin(q)) * qd * qd
+        return out
+
+    def platform_velocity(self, q11: float, q12: float, qd11: float, qd12: float) -> tuple[float, float]:
+        """Platform velocity [m/s] from chain 1 (well-conditioned at Type 2, unlike FK from q11, q21)."""
+        l = self.l
+        t = q11 + q12
+        w = qd11 + qd12
+        return (-l * math.sin(q11) * qd11 - l * math.sin(t) * w, l * math.cos(q11) * qd11 + l * math.cos(t) * w)
+
+    def platform_acceleration(self, q11: float, q12: float, qd11: float, qd12: float,
+                              qdd11: float, qdd12: float) -> tuple[float, float]:
+        """Platform acceleration [m/s^2] from chain 1's joint motion."""
+        l = self.l
+        t, w, wd = q11 + q12, qd11 + qd12, qdd11 + qdd12
+        s1, c1, st, ct = math.sin(q11), math.cos(q11), math.sin(t), math.cos(t)
+        return (-l * (s1 * qdd11 + c1 * qd11 * qd11) - l * (st * wd + ct * w * w),
+                l * (c1 * qdd11 - s1 * qd11 * qd11) + l * (ct * wd - st * w * w))
+
+
+# ---- Type 1 / Type 2 measures ------------------------------------------------------------------
+def inverse_condition_number(A: np.ndarray) -> float:
+    """1/cond(A) = sigma_min / sigma_max of a 2x2 matrix (0 on the Type 2 locus)."""
+    return inverse_condition_2x2(float(A[0, 0]), float(A[0, 1]), float(A[1, 0]), float(A[1, 1]))
+
+
+def inverse_condition_2x2(a: float, b: float, c: float, d: float) -> float:
+    """1/cond of [[a, b], [c, d]] in closed form: sigma^2 = (S -+ sqrt(S^2 - 4 det^2)) / 2."""
+    s = a * a + b * b + c * c + d * d
+    if s == 0.0:
+        return 0.0
+    det = a * d - b * c
+    smax2 = 0.5 * (s + math.sqrt(max(s * s - 4.0 * det * det, 0.0)))
+    return abs(det) / smax2  # sigma_min = abs(det) / sigma_max
+
+
+def smallest_singular_direction(A: np.ndarray, previous: np.ndarray | None = None) -> np.ndarray:
+    """Unit right singular vector of A's smallest singular value (t_s of eq. 8 on the locus).
+
+    The sign is chosen continuous with ``previous`` (t_s . previous >= 0)."""
+    tx, ty = free_direction_2x2(float(A[0, 0]), float(A[0, 1]), float(A[1, 0]), float(A[1, 1]),
+                                *((0.0, 0.0) if previous is None else (float(previous[0]), float(previous[1]))))
+    return np.array([tx, ty])
+
+
+def free_direction_2x2(a: float, b: float, c: float, d: float, prev_x: float = 0.0, prev_y: float = 0.0
+                       ) -> tuple[float, float]:
+    """t_s of [[a, b], [c, d]] in closed form, sign continuous with (prev_x, prev_y) when given."""
+    # A^T A = [[p, r], [r, s]]; its larger eigenvector is at phi, tan(2 phi) = 2r / (p - s)
+    p, r, s = a * a + c * c, a * b + c * d, b * b + d * d
+    phi = 0.5 * math.atan2(2.0 * r, p - s)
+    tx, ty = -math.sin(phi), math.cos(phi)
+    if tx * prev_x + ty * prev_y < 0.0:
+        tx, ty = -tx, -ty
+    return tx, ty
+
+
+def type1_measure(B: np.ndarray, link_length_m: float) -> float:
+    """min_i |sin q_i2| = min_i |B_ii| / l^2 (0 on a Type 1 singularity)."""
+    return min(abs(B[0, 0]), abs(B[1, 1])) / link_length_m ** 2
+
+
+def assembly_mode(q13: float) -> int:
+    """+1 when sin q13 > 0 (distal links turn counter-clockwise from chain 1 to chain 2), else -1."""
+    return 1 if math.sin(q13) > 0.0 else -1
