@@ -16,5 +16,5 @@ setup(
     zip_safe=False,
     description="Five-bar plant: kinematics, closed-chain dynamics (Pinocchio), sensors, plant node",
     license="Apache-2.0",
-    entry_points={"console_scripts": []},
+    entry_points={"console_scripts": ["plant = fivebar_sim.plant_node:main"]},
 )

@@ -10,13 +10,14 @@ import dataclasses
 import math
 
 import numpy as np
+from fivebar_msgs_py.layout import JOINT_NAMES
 
 from .dynamics import make_dynamics, rk4_step
 from .kinematics import assembly_mode
 from .parameters import FiveBarParameters
 
 #: Order of the five joints in every measurement array (actuated first).
-JOINT_ORDER = ("q11", "q21", "q12", "q22", "q13")
+JOINT_ORDER = JOINT_NAMES
 
 
 class CommandError(ValueError):

@@ -1,0 +1,1 @@
+"""Bags: rosbag2-profile MCAP writing, fast reading, analysis, replay, recovery."""

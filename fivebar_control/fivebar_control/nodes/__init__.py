@@ -1,0 +1,1 @@
+"""ROS 2 nodes of the cell: thin shells over the ROS-free core."""

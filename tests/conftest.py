@@ -1,0 +1,9 @@
+"""Test-wide settings: DDS stays on this machine, on a private domain; the ament index is the venv."""
+import os
+import sys
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+# a private domain per test run (0 is everybody's default); 1..100 keeps ports in the valid range
+os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
+os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
