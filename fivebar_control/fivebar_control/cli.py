@@ -1,6 +1,7 @@
 """`fivebar`: the project's one command line.
 
-    fivebar sim --scenario paper|FILE.yaml [--controller multi|ctc] [--json]
+    fivebar sim  --scenario paper|FILE.yaml [--controller multi|ctc] [--json]
+    fivebar cell --scenario paper|FILE.yaml --mode lockstep|realtime [--processes] [--bag PATH] [--json]
 """
 from __future__ import annotations
 
@@ -40,12 +41,33 @@ def cmd_sim(args) -> int:
     return 0
 
 
+def cmd_cell(args) -> int:
+    from .cell import ros_environment, run_cell
+    import os
+    os.environ.update(ros_environment())
+    run = run_cell(args.scenario, args.mode, processes=args.processes, bag=args.bag, controller=args.controller,
+                   executor=args.executor)
+    print_summary(run.summary, args.json)
+    if not args.json:
+        print(f"bag: {run.bag_path}", file=sys.stderr)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="fivebar", description="Five-bar robot cell crossing Type 2 singularities")
     sub = parser.add_subparsers(dest="command", required=True)
     sim = sub.add_parser("sim", help="run a scenario headless (no ROS) and print its summary")
     add_scenario_arguments(sim)
     sim.set_defaults(func=cmd_sim)
+    cell = sub.add_parser("cell", help="run a scenario on the ROS 2 node graph, record it, summarise the bag")
+    add_scenario_arguments(cell)
+    cell.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
+                      help="lockstep: sim time, deterministic, as fast as the graph goes; realtime: 1 kHz wall clock")
+    cell.add_argument("--processes", action="store_true", help="one process per node (default: one process)")
+    cell.add_argument("--bag", help="MCAP file to record (default bags/<scenario>-<controller>-<mode>.mcap)")
+    cell.add_argument("--executor", choices=("events", "single"), default="events",
+                      help="executor of the one-process cell (EventsExecutor by default)")
+    cell.set_defaults(func=cmd_cell)
     return parser
 
 
@@ -53,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ScenarioError, ValueError) as exc:
+    except (ScenarioError, ValueError, TimeoutError, RuntimeError) as exc:
         print(f"fivebar {args.command}: error: {exc}", file=sys.stderr)
         return 2
 

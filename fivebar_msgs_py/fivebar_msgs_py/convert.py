@@ -9,7 +9,7 @@ from geometry_msgs.msg import Pose, PoseArray
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from .layout import COMMAND_FIELDS, DESIRED_FIELDS, IMU_FRAME, JOINT_NAMES, SUPERVISOR_FIELDS, WORLD_FRAME
+from .layout import COMMAND_FIELDS, array_stamp, DESIRED_FIELDS, IMU_FRAME, JOINT_NAMES, SUPERVISOR_FIELDS, WORLD_FRAME
 
 
 class MessageError(ValueError):
@@ -25,9 +25,9 @@ def ns_to_time(ns: int) -> Time:
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
-def _finite(values: np.ndarray, what: str) -> np.ndarray:
-    if not np.all(np.isfinite(values)):
-        raise MessageError(f"{what}: non-finite value in {values.tolist()}")
+def _finite(values, what: str):
+    if not all(map(math.isfinite, values)):
+        raise MessageError(f"{what}: non-finite value in {list(values)}")
     return values
 
 
@@ -45,7 +45,10 @@ def joint_state_msg(stamp_ns: int, position, velocity, effort) -> JointState:
 
 
 def joint_state_arrays(msg: JointState) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
-    """(stamp_ns, position[5], velocity[5], effort[5]) in JOINT_NAMES order, validated."""
+    """(stamp_ns, position[5], velocity[5], effort[5]) in JOINT_NAMES order, validated.
+
+    stamp_ns is :func:`layout.array_stamp` of the header stamp, so it matches the stamps of the
+    array messages (commands, desired motion) computed from this sample."""
     names = list(msg.name)
     if names != list(JOINT_NAMES):
         if sorted(names) != sorted(JOINT_NAMES):
@@ -55,11 +58,13 @@ def joint_state_arrays(msg: JointState) -> tuple[int, np.ndarray, np.ndarray, np
         order = None
     out = []
     for field in ("position", "velocity", "effort"):
-        values = np.asarray(getattr(msg, field), dtype=float)
-        if values.size != len(JOINT_NAMES):
-            raise MessageError(f"joint_states.{field}: {values.size} values for {len(JOINT_NAMES)} joints")
-        out.append(_finite(values if order is None else values[order], f"joint_states.{field}"))
-    return time_to_ns(msg.header.stamp), out[0], out[1], out[2]
+        values = getattr(msg, field)
+        if len(values) != len(JOINT_NAMES):
+            raise MessageError(f"joint_states.{field}: {len(values)} values for {len(JOINT_NAMES)} joints")
+        _finite(values, f"joint_states.{field}")
+        values = np.array(values, dtype=float)
+        out.append(values if order is None else values[order])
+    return array_stamp(time_to_ns(msg.header.stamp)), out[0], out[1], out[2]
 
 
 # ---- IMU --------------------------------------------------------------------------------------
@@ -84,9 +89,15 @@ def imu_arrays(msg: Imu) -> tuple[int, np.ndarray, np.ndarray]:
 
 
 # ---- Float64MultiArray payloads ------------------------------------------------------------------
+_LAYOUTS: dict[tuple[str, ...], list] = {}
+
+
 def _array_msg(values, fields: tuple[str, ...]) -> Float64MultiArray:
+    dims = _LAYOUTS.get(fields)
+    if dims is None:
+        dims = _LAYOUTS[fields] = [MultiArrayDimension(label=",".join(fields), size=len(fields), stride=len(fields))]
     msg = Float64MultiArray()
-    msg.layout.dim = [MultiArrayDimension(label=",".join(fields), size=len(fields), stride=len(fields))]
+    msg.layout.dim = dims
     msg.data = [float(v) for v in values]
     return msg
 
@@ -123,11 +134,10 @@ def desired_msg(desired, stamp_ns: int) -> Float64MultiArray:
 
 def desired_fields(msg: Float64MultiArray) -> tuple[tuple, tuple, tuple, tuple, tuple, int, int]:
     """(position, velocity, acceleration, path_point, path_tangent, segment_index, stamp_ns)."""
-    data = np.asarray(msg.data, dtype=float)
-    if data.size != len(DESIRED_FIELDS):
-        raise MessageError(f"desired_motion: expected {len(DESIRED_FIELDS)} values, got {data.size}")
-    _finite(data, "desired_motion")
-    v = data.tolist()
+    v = msg.data
+    if len(v) != len(DESIRED_FIELDS):
+        raise MessageError(f"desired_motion: expected {len(DESIRED_FIELDS)} values, got {len(v)}")
+    _finite(v, "desired_motion")
     return ((v[0], v[1]), (v[2], v[3]), (v[4], v[5]), (v[6], v[7]), (v[8], v[9]), int(v[10]), int(v[11]))
 
 

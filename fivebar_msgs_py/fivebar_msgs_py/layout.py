@@ -2,7 +2,9 @@
 
 Every node, the recorder and the bag tools take topic names, joint names and the field order of
 ``std_msgs/Float64MultiArray`` payloads from here. Stamps that travel inside arrays are integer
-nanoseconds of sim (or wall) time stored in a float64 (exact below 2**53 ns, about 104 days).
+nanoseconds of sim (or wall) time stored in a float64: exact below 2**53 ns (about 104 days of sim
+time), rounded to a multiple of 256 ns for wall-clock stamps. Whoever matches an array stamp with a
+header stamp compares ``array_stamp(header_ns)``.
 """
 from __future__ import annotations
 
@@ -48,6 +50,11 @@ DESIRED_FIELDS = ("x_m", "y_m", "vx_mps", "vy_mps", "ax_mps2", "ay_mps2",
                   "path_x_m", "path_y_m", "tangent_x", "tangent_y", "segment_index", "stamp_ns")
 #: Supervisor output for one state sample.
 SUPERVISOR_FIELDS = ("inverse_condition", "sigma", "state_stamp_ns")
+
+
+def array_stamp(stamp_ns: int) -> int:
+    """A stamp [ns] as it survives a float64 array field (exact for sim time)."""
+    return int(float(stamp_ns))
 
 
 def field_index(fields: tuple[str, ...]) -> dict[str, int]:

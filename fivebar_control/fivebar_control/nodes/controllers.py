@@ -1,0 +1,91 @@
+"""`ctc_controller` and `vc_controller` nodes: one torque candidate per state sample.
+
+Each joins joint_states and desired_motion of the same stamp, evaluates its law from the scenario's
+controller model (ComputedTorqueController, eq. 6 / VirtualConstraintController, eq. 36) and publishes
+the candidate on ctc/command or vc/command (layout.COMMAND_FIELDS, stamped with the state's stamp).
+The CTC candidate can be non-finite exactly on the Type 2 locus; the supervisor then gives it no weight.
+"""
+from __future__ import annotations
+
+from fivebar_msgs_py import layout, qos
+from fivebar_msgs_py.convert import MessageError, command_msg, desired_fields, joint_state_arrays
+from fivebar_msgs_py.node_tools import declare_parameters, run_nodes
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from ..ctc import ComputedTorqueController
+from ..model import ControlModel
+from ..trajectory import DesiredMotion
+from ..virtual_constraint import VirtualConstraintController
+from .common import SCENARIO_PARAMETER, StampJoin, node_scenario
+
+
+class CandidateNode(Node):
+    """Shared shell: join (state, desired) by stamp -> law -> candidate."""
+
+    node_name = ""
+    topic = ""
+
+    def make_law(self, model: ControlModel, gains):
+        raise NotImplementedError
+
+    def __init__(self, **kwargs):
+        super().__init__(self.node_name, **kwargs)
+        scenario = node_scenario(declare_parameters(self, (SCENARIO_PARAMETER,)))
+        self.model = ControlModel(scenario.model_params)
+        self.law = self.make_law(self.model, scenario.gains)
+        self.join = StampJoin(("state", "desired"))
+        self.rejected = 0
+        self.pub = self.create_publisher(Float64MultiArray, self.topic, qos.STREAM)
+        self.create_subscription(JointState, layout.JOINT_STATES, self._on_state, qos.STREAM)
+        self.create_subscription(Float64MultiArray, layout.DESIRED_MOTION, self._on_desired, qos.STREAM)
+
+    def _refuse(self, what: str, exc: Exception) -> None:
+        self.rejected += 1
+        self.get_logger().warning(f"{what} refused: {exc}", throttle_duration_sec=1.0)
+
+    def _on_state(self, msg: JointState) -> None:
+        try:
+            stamp, position, velocity, _ = joint_state_arrays(msg)
+        except MessageError as exc:
+            return self._refuse("joint_states", exc)
+        self._maybe_compute(stamp, self.join.add(stamp, "state", (position, velocity)))
+
+    def _on_desired(self, msg: Float64MultiArray) -> None:
+        try:
+            pos, vel, acc, point, tangent, segment, stamp = desired_fields(msg)
+        except MessageError as exc:
+            return self._refuse("desired_motion", exc)
+        self._maybe_compute(stamp, self.join.add(stamp, "desired",
+                                                 DesiredMotion(pos, vel, acc, point, tangent, segment)))
+
+    def _maybe_compute(self, stamp: int, parts: dict | None) -> None:
+        if parts is None:
+            return
+        position, velocity = parts["state"]
+        s = self.model.state(position, velocity)
+        torque = self.law.torque(s, self.model.terms(s), parts["desired"])
+        self.pub.publish(command_msg(torque, stamp))
+
+
+class CtcNode(CandidateNode):
+    node_name, topic = "ctc_controller", layout.CTC_COMMAND
+
+    def make_law(self, model, gains):
+        return ComputedTorqueController(model, gains.ctc_kp, gains.ctc_kd)
+
+
+class VcNode(CandidateNode):
+    node_name, topic = "vc_controller", layout.VC_COMMAND
+
+    def make_law(self, model, gains):
+        return VirtualConstraintController(model, gains.vc_kp, gains.vc_kd)
+
+
+def ctc_main(args=None) -> int:
+    return run_nodes([CtcNode], args)
+
+
+def vc_main(args=None) -> int:
+    return run_nodes([VcNode], args)

@@ -1,0 +1,85 @@
+"""`supervisor` node: 1/cond(A) and sigma from the measured state, and the blended command (eq. 47).
+
+For each state sample it waits for the candidates computed from that same sample (ctc/command and
+vc/command with the sample's stamp), publishes supervisor/status (layout.SUPERVISOR_FIELDS) and the
+command u = sigma u_vc + (1 - sigma) u_ctc. With the scenario's controller 'ctc', sigma = 0 and only
+the CTC candidate is awaited. A blend with no finite answer is not sent (the plant's watchdog acts).
+"""
+from __future__ import annotations
+
+from fivebar_msgs_py import layout, qos
+from fivebar_msgs_py.convert import MessageError, command_arrays, command_msg, joint_state_arrays, supervisor_msg
+from fivebar_msgs_py.node_tools import declare_parameters, run_nodes
+from fivebar_sim.kinematics import inverse_condition_2x2
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from ..model import ControlModel
+from ..supervisor import NoFiniteCommandError, Supervisor, blend
+from .common import SCENARIO_PARAMETER, StampJoin, node_scenario
+
+
+class SupervisorNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__("supervisor", **kwargs)
+        scenario = node_scenario(declare_parameters(self, (SCENARIO_PARAMETER,)))
+        self.model = ControlModel(scenario.model_params)
+        self.supervisor = Supervisor(scenario.gains.epsilon)
+        self.ctc_only = scenario.controller == "ctc"
+        self.join = StampJoin(("state", "ctc") if self.ctc_only else ("state", "ctc", "vc"))
+        self.rejected = 0
+        self.no_finite = 0
+        self.pub_command = self.create_publisher(Float64MultiArray, layout.COMMAND, qos.STREAM)
+        self.pub_status = self.create_publisher(Float64MultiArray, layout.SUPERVISOR_STATUS, qos.STREAM)
+        self.create_subscription(JointState, layout.JOINT_STATES, self._on_state, qos.STREAM)
+        self.create_subscription(Float64MultiArray, layout.CTC_COMMAND, lambda m: self._on_candidate("ctc", m),
+                                 qos.STREAM)
+        if not self.ctc_only:
+            self.create_subscription(Float64MultiArray, layout.VC_COMMAND, lambda m: self._on_candidate("vc", m),
+                                     qos.STREAM)
+
+    def _refuse(self, what: str, exc: Exception) -> None:
+        self.rejected += 1
+        self.get_logger().warning(f"{what} refused: {exc}", throttle_duration_sec=1.0)
+
+    def _on_state(self, msg: JointState) -> None:
+        try:
+            stamp, position, velocity, _ = joint_state_arrays(msg)
+        except MessageError as exc:
+            return self._refuse("joint_states", exc)
+        self._maybe_blend(stamp, self.join.add(stamp, "state", (position, velocity)))
+
+    def _on_candidate(self, key: str, msg: Float64MultiArray) -> None:
+        try:
+            torque, stamp = command_arrays(msg, allow_non_finite=True)
+            if stamp is None:
+                raise MessageError("a candidate must carry the stamp of its state sample")
+        except MessageError as exc:
+            return self._refuse(f"{key} candidate", exc)
+        self._maybe_blend(stamp, self.join.add(stamp, key, torque))
+
+    def _maybe_blend(self, stamp: int, parts: dict | None) -> None:
+        if parts is None:
+            return
+        position, velocity = parts["state"]
+        t = self.model.terms(self.model.state(position, velocity))
+        r = inverse_condition_2x2(t.a11, t.a12, t.a21, t.a22)
+        sigma = 0.0 if self.ctc_only else self.supervisor.weight(r)
+        self.pub_status.publish(supervisor_msg(r, sigma, stamp))
+        try:
+            torque = blend(sigma, parts.get("vc", (0.0, 0.0)), parts["ctc"])
+        except NoFiniteCommandError as exc:
+            self.no_finite += 1
+            self.get_logger().error(f"no command sent: {exc}", throttle_duration_sec=1.0)
+            return
+        self.pub_command.publish(command_msg(torque, stamp))
+
+
+def main(args=None) -> int:
+    return run_nodes([SupervisorNode], args)
+
+
+if __name__ == "__main__":
+    import sys
+    sys.exit(main())

@@ -1,0 +1,94 @@
+"""`trajectory_generator` node: the desired platform motion for every state sample.
+
+On each joint_states sample (stamp t) it publishes desired_motion for t (layout.DESIRED_FIELDS),
+the plan's time origin being the first sample. The plan (waypoints) is latched on planned_path.
+A geometry_msgs/PointStamped on `goal` adds a quintic segment (Planner.add_goal); an infeasible
+goal is refused with a logged reason and the running motion is not disturbed.
+"""
+from __future__ import annotations
+
+import math
+
+from fivebar_msgs_py import layout, qos
+from fivebar_msgs_py.convert import MessageError, desired_msg, joint_state_arrays, planned_path_msg
+from fivebar_msgs_py.node_tools import ParameterSpec, declare_parameters, run_nodes
+from geometry_msgs.msg import PointStamped, PoseArray
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+
+from ..metrics import platform_positions
+from ..planner import Planner
+from ..trajectory import TrajectoryError
+from .common import SCENARIO_PARAMETER, node_scenario
+
+PARAMETERS = (
+    SCENARIO_PARAMETER,
+    ParameterSpec("goal_segment_duration_s", 0.4, "duration of a segment planned to a run-time goal [s]",
+                  minimum=0.01, maximum=600.0),
+)
+
+
+class TrajectoryGeneratorNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__("trajectory_generator", **kwargs)
+        values = declare_parameters(self, PARAMETERS)
+        scenario = node_scenario(values)
+        self.planner = Planner(scenario.plant_params, scenario.waypoints, scenario.segment_duration_s)
+        self.kin = scenario.trajectory().kin
+        self.origin_ns = None
+        self.last_stamp_ns = None
+        self.last_position = None
+        self.rejected_samples = 0
+        self.refused_goals = 0
+        self.pub_desired = self.create_publisher(Float64MultiArray, layout.DESIRED_MOTION, qos.STREAM)
+        self.pub_path = self.create_publisher(PoseArray, layout.PLANNED_PATH, qos.LATCHED)
+        self.create_subscription(JointState, layout.JOINT_STATES, self._on_state, qos.STREAM)
+        self.create_subscription(PointStamped, layout.GOAL, self._on_goal, qos.STREAM)
+        self._publish_plan(0)
+
+    def _publish_plan(self, stamp_ns: int) -> None:
+        self.pub_path.publish(planned_path_msg(self.planner.waypoints, stamp_ns))
+
+    def plan_time_s(self, stamp_ns: int) -> float:
+        return (stamp_ns - self.origin_ns) * 1e-9
+
+    def _on_state(self, msg: JointState) -> None:
+        try:
+            stamp, position, _, _ = joint_state_arrays(msg)
+        except MessageError as exc:
+            self.rejected_samples += 1
+            self.get_logger().warning(f"joint_states refused: {exc}", throttle_duration_sec=1.0)
+            return
+        if self.origin_ns is None:
+            self.origin_ns = stamp
+        self.last_stamp_ns = stamp
+        self.last_position = position
+        self.pub_desired.publish(desired_msg(self.planner.sample(self.plan_time_s(stamp)), stamp))
+
+    def _on_goal(self, msg: PointStamped) -> None:
+        goal = (msg.point.x, msg.point.y)
+        try:
+            if not all(math.isfinite(v) for v in goal):
+                raise TrajectoryError(f"goal {list(goal)} refused: non-finite coordinate")
+            if self.last_position is None:
+                raise TrajectoryError(f"goal {list(goal)} refused: no joint_states received yet")
+            platform = platform_positions(self.kin, self.last_position[None, :])[0]
+            piece = self.planner.add_goal(goal, self.get_parameter("goal_segment_duration_s").value,
+                                          self.plan_time_s(self.last_stamp_ns), platform)
+        except TrajectoryError as exc:
+            self.refused_goals += 1
+            self.get_logger().error(str(exc))
+            return
+        self.get_logger().info(f"goal ({goal[0]:.4f}, {goal[1]:.4f}) m planned from "
+                               f"t = {piece.segments[0].start_time_s:.3f} s")
+        self._publish_plan(self.last_stamp_ns)
+
+
+def main(args=None) -> int:
+    return run_nodes([TrajectoryGeneratorNode], args)
+
+
+if __name__ == "__main__":
+    import sys
+    sys.exit(main())
