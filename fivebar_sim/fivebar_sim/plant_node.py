@@ -162,9 +162,11 @@ class PlantNode(Node):
             was_fault = self.watchdog.fault
             self.plant.step(self.watchdog.torque_for_period())
             if self.watchdog.fault != was_fault:
-                (self.get_logger().error if self.watchdog.fault else self.get_logger().info)(
-                    "watchdog: no valid command for %d periods, torque zeroed" % self.watchdog.timeout_periods
-                    if self.watchdog.fault else "watchdog: valid commands are back, fault cleared")
+                if self.watchdog.fault:
+                    self.get_logger().error(f"watchdog: no valid command for {self.watchdog.timeout_periods} "
+                                            "periods, torque zeroed")
+                else:
+                    self.get_logger().info("watchdog: valid commands are back, fault cleared")
                 self.publish_diagnostics()
         self.publish_sample()
 
