@@ -3,7 +3,7 @@
 <package format="3">
   <name>fivebar_msgs_py</name>
   <version>0.1.0</version>
-  <description>Interface contract of the five-bar cell: topic names, QoS, joint names, layouts, numpy <-> message conversions</description>
+  <description>Interface contract of the five-bar cell: topic names, QoS, joint names, layouts, numpy &lt;-&gt; message conversions</description>
   <maintainer email="fivebar-cell@example.com">fivebar-cell developers</maintainer>
   <license>Apache-2.0</license>
     <exec_depend>rclpy</exec_depend>

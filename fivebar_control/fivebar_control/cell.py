@@ -138,7 +138,8 @@ def run_processes(scenario: Scenario, params: dict[str, dict], timeout_s: float 
 
     env = ros_environment()
     with tempfile.NamedTemporaryFile("w", suffix=".yaml", delete=False) as f:
-        yaml.safe_dump({name: {"ros__parameters": values} for name, values in params.items()}, f)
+        # one dict per node: a shared dict would be dumped as a YAML alias, which rcl refuses
+        yaml.safe_dump({name: {"ros__parameters": dict(values)} for name, values in params.items()}, f)
         params_file = f.name
     procs: dict[str, subprocess.Popen] = {}
     context = Context()

@@ -1,0 +1,70 @@
+# The five-bar cell, one container per node. From the repository root:
+#   docker compose -f docker/compose.yaml up --build
+#   FIVEBAR_MODE=realtime FIVEBAR_USE_SIM_TIME=false docker compose -f docker/compose.yaml up
+# Node parameters: /opt/fivebar_ws/params/<scenario>-<mode>.yaml, written at image build time by
+# docker/cell_params.py (the image has paper-lockstep and paper-realtime). The recorder writes
+# /bags/cell.mcap into the named volume "bags".
+name: fivebar-cell
+
+x-cell: &cell
+  build:
+    context: ..
+    dockerfile: docker/Dockerfile
+  image: fivebar-cell:jazzy
+  # Host networking: every container shares the host's loopback, so DDS discovery limited to
+  # LOCALHOST still finds the other containers (and never leaves the machine).
+  network_mode: host
+  # Host IPC: Fast DDS shared-memory transport between containers (same uid 1000 in all of them).
+  ipc: host
+  # tini as PID 1 passes SIGINT on to `ros2 run`, which forwards it to the node.
+  init: true
+  stop_signal: SIGINT
+  stop_grace_period: 10s
+  environment:
+    ROS_DOMAIN_ID: ${ROS_DOMAIN_ID:-65}
+    ROS_AUTOMATIC_DISCOVERY_RANGE: LOCALHOST
+    PYTHONUNBUFFERED: "1"
+
+services:
+  plant:
+    <<: *cell
+    command: ["ros2", "run", "fivebar_sim", "plant",
+              "--ros-args", "-r", "__node:=plant", "--params-file", "/opt/fivebar_ws/params/${FIVEBAR_SCENARIO:-paper}-${FIVEBAR_MODE:-lockstep}.yaml"]
+
+  trajectory_generator:
+    <<: *cell
+    command: ["ros2", "run", "fivebar_control", "trajectory_generator",
+              "--ros-args", "-r", "__node:=trajectory_generator", "--params-file", "/opt/fivebar_ws/params/${FIVEBAR_SCENARIO:-paper}-${FIVEBAR_MODE:-lockstep}.yaml",
+              "-p", "use_sim_time:=${FIVEBAR_USE_SIM_TIME:-true}"]
+
+  supervisor:
+    <<: *cell
+    command: ["ros2", "run", "fivebar_control", "supervisor",
+              "--ros-args", "-r", "__node:=supervisor", "--params-file", "/opt/fivebar_ws/params/${FIVEBAR_SCENARIO:-paper}-${FIVEBAR_MODE:-lockstep}.yaml",
+              "-p", "use_sim_time:=${FIVEBAR_USE_SIM_TIME:-true}"]
+
+  ctc_controller:
+    <<: *cell
+    command: ["ros2", "run", "fivebar_control", "ctc_controller",
+              "--ros-args", "-r", "__node:=ctc_controller", "--params-file", "/opt/fivebar_ws/params/${FIVEBAR_SCENARIO:-paper}-${FIVEBAR_MODE:-lockstep}.yaml",
+              "-p", "use_sim_time:=${FIVEBAR_USE_SIM_TIME:-true}"]
+
+  vc_controller:
+    <<: *cell
+    command: ["ros2", "run", "fivebar_control", "vc_controller",
+              "--ros-args", "-r", "__node:=vc_controller", "--params-file", "/opt/fivebar_ws/params/${FIVEBAR_SCENARIO:-paper}-${FIVEBAR_MODE:-lockstep}.yaml",
+              "-p", "use_sim_time:=${FIVEBAR_USE_SIM_TIME:-true}"]
+
+  recorder:
+    <<: *cell
+    command: ["ros2", "run", "fivebar_control", "recorder",
+              "--ros-args", "-r", "__node:=recorder", "--params-file", "/opt/fivebar_ws/params/${FIVEBAR_SCENARIO:-paper}-${FIVEBAR_MODE:-lockstep}.yaml",
+              "-p", "use_sim_time:=${FIVEBAR_USE_SIM_TIME:-true}",
+              "-p", "path:=/bags/cell.mcap"]
+    # the recorder closes the MCAP file (summary, index) on SIGINT: give it time
+    stop_grace_period: 30s
+    volumes:
+      - bags:/bags
+
+volumes:
+  bags:

@@ -1,0 +1,79 @@
+"""Start the whole five-bar cell: plant, trajectory generator, supervisor, both controllers, recorder.
+
+    ros2 launch fivebar_control cell.launch.py [scenario:=paper|FILE.yaml] [mode:=lockstep|realtime]
+        [bag:=FILE.mcap] [use_sim_time:=true|false] [namespace:=NS]
+
+Every node gets the parameters that `fivebar cell` gives it (fivebar_control.cell.node_parameters:
+the plant's truth, start pose and stop time come from the scenario; the controllers, generator and
+supervisor load the scenario themselves; the recorder writes ``bag``, by default
+bags/<scenario>-<controller>-<mode>.mcap under the current directory).
+
+mode=lockstep: the plant steps when the command for its last state arrives and publishes /clock;
+use_sim_time (default: true in lock-step, false in realtime) then puts every other node on that
+clock. The plant owns the clock, so it never takes use_sim_time itself.
+"""
+from pathlib import Path
+
+import yaml
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.substitutions import LaunchConfiguration, PythonExpression
+from launch_ros.actions import Node
+
+#: (package, executable, node name) of every node of the cell.
+NODES = (
+    ("fivebar_sim", "plant", "plant"),
+    ("fivebar_control", "trajectory_generator", "trajectory_generator"),
+    ("fivebar_control", "supervisor", "supervisor"),
+    ("fivebar_control", "ctc_controller", "ctc_controller"),
+    ("fivebar_control", "vc_controller", "vc_controller"),
+    ("fivebar_control", "recorder", "recorder"),
+)
+MODES = ("lockstep", "realtime")
+
+
+def _cell_nodes(context, *args, **kwargs):
+    """The six Node actions, with parameters computed from the scenario once the arguments are known."""
+    from fivebar_control.cell import default_bag_path, node_parameters, resolve_scenario_spec
+    from fivebar_control.scenario import load_scenario
+
+    spec = resolve_scenario_spec(LaunchConfiguration("scenario").perform(context))
+    mode = LaunchConfiguration("mode").perform(context)
+    scenario = load_scenario(spec)
+    bag = LaunchConfiguration("bag").perform(context)
+    bag_path = (Path(bag).expanduser() if bag else default_bag_path(scenario, mode)).absolute()
+    bag_path.parent.mkdir(parents=True, exist_ok=True)
+    use_sim_time = yaml.safe_load(LaunchConfiguration("use_sim_time").perform(context))
+    if not isinstance(use_sim_time, bool):
+        raise ValueError(f"use_sim_time must be true or false, got {use_sim_time!r}")
+    namespace = LaunchConfiguration("namespace").perform(context)
+
+    params = node_parameters(scenario, spec, mode, bag_path, processes=True)
+    nodes = []
+    for package, executable, name in NODES:
+        values = dict(params[name])
+        if name != "plant":
+            values["use_sim_time"] = use_sim_time
+        nodes.append(Node(package=package, executable=executable, name=name, namespace=namespace,
+                          parameters=[values], output="screen", emulate_tty=True))
+    return nodes
+
+
+def generate_launch_description() -> LaunchDescription:
+    mode = LaunchConfiguration("mode")
+    return LaunchDescription([
+        DeclareLaunchArgument("scenario", default_value="paper",
+                              description="'paper' (built in) or a scenario YAML file"),
+        DeclareLaunchArgument("mode", default_value="lockstep", choices=list(MODES),
+                              description="lockstep: the plant steps on each command and publishes /clock; "
+                                          "realtime: the plant steps on a wall-clock timer"),
+        DeclareLaunchArgument("bag", default_value="",
+                              description="MCAP file the recorder writes "
+                                          "('' = bags/<scenario>-<controller>-<mode>.mcap)"),
+        DeclareLaunchArgument("use_sim_time", default_value=PythonExpression(["'", mode, "' == 'lockstep'"]),
+                              description="every node but the plant follows /clock "
+                                          "(default: true in lockstep mode, false in realtime)"),
+        DeclareLaunchArgument("namespace", default_value="",
+                              description="namespace of the cell's (relative) topics"),
+        OpaqueFunction(function=_cell_nodes),
+    ])
