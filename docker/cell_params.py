@@ -10,9 +10,7 @@ import argparse
 import sys
 from pathlib import Path
 
-import yaml
-
-from fivebar_control.cell import MODES, node_parameters, resolve_scenario_spec
+from fivebar_control.cell import MODES, node_parameters, resolve_scenario_spec, write_parameter_file
 from fivebar_control.scenario import load_scenario
 
 
@@ -27,8 +25,7 @@ def main(argv=None) -> int:
     params = node_parameters(load_scenario(spec), spec, args.mode, Path(args.bag), processes=True)
     out = Path(args.output)
     out.parent.mkdir(parents=True, exist_ok=True)
-    # one dict per node: shared objects would be dumped as YAML aliases, which rcl refuses
-    out.write_text(yaml.safe_dump({name: {"ros__parameters": dict(values)} for name, values in params.items()}))
+    write_parameter_file(params, out)
     return 0
 
 

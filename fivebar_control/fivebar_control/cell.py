@@ -81,6 +81,12 @@ def node_parameters(scenario: Scenario, scenario_spec: str, mode: str, bag_path:
             "recorder": {"path": str(bag_path), "metadata_yaml": metadata}}
 
 
+def write_parameter_file(params: dict[str, dict], path: Path) -> None:
+    """A ROS 2 parameter file (``--params-file``) with one section per node."""
+    # one dict per node: a shared dict would be dumped as a YAML alias, which rcl refuses
+    path.write_text(yaml.safe_dump({name: {"ros__parameters": dict(values)} for name, values in params.items()}))
+
+
 def _import(module: str, name: str):
     mod = __import__(module, fromlist=[name])
     return getattr(mod, name)
@@ -138,9 +144,8 @@ def run_processes(scenario: Scenario, params: dict[str, dict], timeout_s: float 
 
     env = ros_environment()
     with tempfile.NamedTemporaryFile("w", suffix=".yaml", delete=False) as f:
-        # one dict per node: a shared dict would be dumped as a YAML alias, which rcl refuses
-        yaml.safe_dump({name: {"ros__parameters": dict(values)} for name, values in params.items()}, f)
         params_file = f.name
+    write_parameter_file(params, Path(params_file))
     procs: dict[str, subprocess.Popen] = {}
     context = Context()
     rclpy.init(context=context, args=[])
@@ -174,7 +179,7 @@ def run_processes(scenario: Scenario, params: dict[str, dict], timeout_s: float 
         t_drain = time.monotonic() + 1.0
         spin_until(ex, context, lambda: time.monotonic() > t_drain, timeout_s=0.05)
         node.destroy_node()
-        return dict(status), {}
+        return {k: _diagnostic_value(v) for k, v in status.items()}, {}
     finally:
         for name in reversed(list(procs)):      # plant first, recorder last
             if procs[name].poll() is None:
@@ -186,6 +191,18 @@ def run_processes(scenario: Scenario, params: dict[str, dict], timeout_s: float 
                 procs[name].wait()
         rclpy.try_shutdown(context=context)
         os.unlink(params_file)
+
+
+def _diagnostic_value(text: str):
+    """A diagnostics KeyValue string back to the number or flag the plant's statistics() held."""
+    if text in ("True", "False"):
+        return text == "True"
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
 
 
 def run_cell(scenario_spec: str, mode: str = "lockstep", *, processes: bool = False, bag: str | Path | None = None,

@@ -91,6 +91,7 @@ class PlantNode(Node):
         self.stats = LoopStatistics()
         self.started = False
         self.finished = False
+        self.finished_wall_ns = 0
         self.stale_commands = 0
         self.sample_stamp_ns = 0        # array_stamp() of the last published sample
         self.sample_wall_ns = 0         # wall time it was published
@@ -154,6 +155,7 @@ class PlantNode(Node):
         if self.stop_time_s > 0.0 and self.plant.time_s >= self.stop_time_s - 0.5 * self.plant.dt:
             if not self.finished:
                 self.finished = True
+                self.finished_wall_ns = time.monotonic_ns()
                 self.publish_diagnostics()
 
     def advance(self, periods: int = 1) -> None:
@@ -222,7 +224,9 @@ class PlantNode(Node):
     def statistics(self) -> dict:
         s = self.stats.summary()
         w = self.watchdog
+        end = self.finished_wall_ns or time.monotonic_ns()
         return {"mode": self.mode, "steps": self.plant.step_count, "time_s": self.plant.time_s,
+                "stepping_wall_s": (end - self.wall_origin_ns) * 1e-9 if self.started else 0.0,
                 "finished": self.finished, "watchdog_fault": w.fault, "watchdog_faults": w.faults_total,
                 "watchdog_recoveries": w.recoveries, "rejected_commands": w.rejected,
                 "stale_commands": self.stale_commands, "saturated_steps": self.plant.saturated_steps, **{
