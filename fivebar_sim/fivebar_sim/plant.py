@@ -30,7 +30,10 @@ def validate_torque_command(command) -> tuple[float, float]:
         if math.isfinite(command[0]) and math.isfinite(command[1]):
             return command
     try:
-        values = np.asarray(command, dtype=float).reshape(-1)
+        raw = np.asarray(command)
+        if raw.dtype.kind not in "iuf":  # strings, booleans, None, objects: not a torque in N m
+            raise TypeError(f"elements of type {raw.dtype} in {command!r}")
+        values = raw.astype(float).reshape(-1)
     except (TypeError, ValueError) as exc:
         raise CommandError(f"torque command is not numeric: {exc}") from exc
     if values.size != 2:
