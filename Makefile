@@ -21,7 +21,7 @@ $(STAMP): requirements.txt $(foreach p,$(PACKAGES),$(p)/setup.py)
 	touch $@
 
 run: $(STAMP)
-	$(BIN)/fivebar sim --scenario paper
+	$(BIN)/fivebar cell --scenario paper --mode lockstep
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q tests

@@ -6,7 +6,6 @@ import math
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped
-from rclpy.exceptions import InvalidParameterValueException
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -86,7 +85,7 @@ def test_bad_parameters_are_refused_at_start_up():
     with graph() as g:
         with pytest.raises(ParameterRefused, match="mode"):
             g.add(PlantNode, mode="fast")
-        with pytest.raises(InvalidParameterValueException):
+        with pytest.raises(ParameterRefused, match="substeps"):
             g.add(PlantNode, substeps=0)
         with pytest.raises(ParameterRefused, match="plant_overrides_yaml"):
             g.add(PlantNode, plant_overrides_yaml="[1, 2")

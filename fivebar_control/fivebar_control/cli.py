@@ -2,6 +2,7 @@
 
     fivebar sim  --scenario paper|FILE.yaml [--controller multi|ctc] [--json]
     fivebar cell --scenario paper|FILE.yaml --mode lockstep|realtime [--processes] [--bag PATH] [--json]
+    fivebar analyze BAG [--out DIR] | compare BAG_A BAG_B ... | replay BAG [--rate R | --lockstep] | bag recover IN OUT
 """
 from __future__ import annotations
 
@@ -68,6 +69,8 @@ def build_parser() -> argparse.ArgumentParser:
     cell.add_argument("--executor", choices=("events", "single"), default="events",
                       help="executor of the one-process cell (EventsExecutor by default)")
     cell.set_defaults(func=cmd_cell)
+    from .bag.cli import add_commands
+    add_commands(sub)
     return parser
 
 

@@ -13,6 +13,7 @@ from typing import Any, Callable, Iterable, Sequence
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
@@ -75,7 +76,10 @@ def declare_parameters(node: Node, specs: Sequence[ParameterSpec],
     by_name = {s.name: s for s in specs}
     values = {}
     for spec in specs:
-        value = node.declare_parameter(spec.name, spec.default, spec.descriptor()).value
+        try:
+            value = node.declare_parameter(spec.name, spec.default, spec.descriptor()).value
+        except (InvalidParameterValueException, InvalidParameterTypeException) as exc:
+            raise ParameterRefused(f"{node.get_name()}: parameter {spec.name!r} refused: {exc}") from None
         reason = spec.problem(value)
         if reason:
             raise ParameterRefused(f"{node.get_name()}: parameter {spec.name!r} refused: {reason}")
