@@ -1,14 +1,31 @@
 """Wiring shared by the control nodes: the scenario parameter, state samples and stamp joins."""
 from __future__ import annotations
 
+import functools
+import os
+
 from fivebar_msgs_py.node_tools import ParameterRefused, ParameterSpec
 
 from ..scenario import Scenario, ScenarioError, load_scenario
 
 
+@functools.lru_cache(maxsize=16)
+def _load(spec: str, mtime_ns: int) -> Scenario:
+    return load_scenario(spec)
+
+
+def cached_scenario(spec: str) -> Scenario:
+    """load_scenario, once per file version (the nodes of a one-process cell share it)."""
+    try:
+        mtime = os.stat(spec).st_mtime_ns
+    except OSError:
+        mtime = 0  # a built-in name, or a missing file that load_scenario will report
+    return _load(spec, mtime)
+
+
 def _scenario_problem(spec: str) -> str | None:
     try:
-        load_scenario(spec)
+        cached_scenario(spec)
     except ScenarioError as exc:
         return str(exc)
     return None
@@ -21,7 +38,7 @@ SCENARIO_PARAMETER = ParameterSpec(
 
 def node_scenario(values: dict) -> Scenario:
     try:
-        return load_scenario(values["scenario"])
+        return cached_scenario(values["scenario"])
     except ScenarioError as exc:  # pragma: no cover - refused by the parameter check first
         raise ParameterRefused(str(exc)) from None
 
