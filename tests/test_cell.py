@@ -95,13 +95,14 @@ def test_realtime_cell_runs_on_the_wall_clock(tmp_path):
     spec = short_scenario(tmp_path)
     run = run_cell(str(spec), "realtime", bag=tmp_path / "rt.mcap")
     stats = run.plant_statistics
-    assert stats["finished"] and stats["mode"] == "realtime"
-    assert stats["deadlines"] > 0 and 0.0 <= stats["deadline_met_fraction"] <= 1.0
-    assert math.isfinite(stats["latency_p50_s"]) and stats["latency_p50_s"] > 0.0
+    context = f"plant statistics {stats}, summary {run.summary}"
+    assert stats["finished"] and stats["mode"] == "realtime", context
+    assert stats["deadlines"] > 0 and 0.0 <= stats["deadline_met_fraction"] <= 1.0, context
+    assert math.isfinite(stats["latency_p50_s"]) and stats["latency_p50_s"] > 0.0, context
     msgs = bag_messages(run.bag_path)
     stamps = np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in msgs[layout.JOINT_STATES]])
-    assert np.all(np.diff(stamps) > 0) and np.all(np.diff(stamps) % 1_000_000 == 0)   # whole periods
+    assert np.all(np.diff(stamps) > 0) and np.all(np.diff(stamps) % 1_000_000 == 0), np.diff(stamps)  # periods
     assert layout.CLOCK.lstrip("/") not in msgs                                        # wall time: no /clock
-    assert run.summary["all_finite"] and run.summary["crossings_planned"] == 1
-    assert run.summary["periods"] == len(stamps)
-    assert run.summary["max_abs_torque_Nm"] > 0.0
+    assert run.summary["all_finite"] and run.summary["crossings_planned"] == 1, context
+    assert run.summary["periods"] == len(stamps), context
+    assert run.summary["max_abs_torque_Nm"] > 0.0, context

@@ -20,7 +20,7 @@ from fivebar_sim.plant_node import PlantNode
 
 from rosgraph import graph
 
-WATCHDOG = 15
+WATCHDOG = 40
 
 
 def plant_params(**extra):
@@ -45,8 +45,10 @@ def test_watchdog_zeroes_torque_within_n_periods_and_recovers():
         mon = Recorder(g)
         pub = mon.node.create_publisher(Float64MultiArray, layout.COMMAND, qos.STREAM)
         tick = mon.node.create_timer(0.001, lambda: pub.publish(Float64MultiArray(data=[0.05, -0.05])))
-        assert g.spin_until(lambda: len(mon.efforts) > 200, 10.0)
-        assert (0.05, -0.05) in mon.efforts and not plant.watchdog.fault
+        # before the publisher matched, the unattended plant faulted and recovered: count from steady state
+        assert g.spin_until(lambda: len(mon.efforts) > 200 and not plant.watchdog.fault, 10.0)
+        assert (0.05, -0.05) in mon.efforts
+        faults, recoveries = plant.watchdog.faults_total, plant.watchdog.recoveries
         tick.cancel()                                   # the controller stops
         steps_at_stop = plant.plant.step_count
         assert g.spin_until(lambda: plant.watchdog.fault, 5.0)
@@ -54,14 +56,14 @@ def test_watchdog_zeroes_torque_within_n_periods_and_recovers():
         # zero torque after at most N periods without a command, and the fault is reported
         zero_from = next(i for i in range(len(mon.efforts) - 1, -1, -1) if mon.efforts[i] != (0.0, 0.0)) + 1
         assert mon.efforts[-1] == (0.0, 0.0)
-        assert plant.watchdog.faults_total == 1
+        assert plant.watchdog.faults_total == faults + 1
         assert DiagnosticStatus.ERROR in mon.levels
         assert plant.plant.step_count - steps_at_stop >= WATCHDOG
         assert zero_from < len(mon.efforts)
         tick.reset()                                    # the controller comes back
         assert g.spin_until(lambda: not plant.watchdog.fault, 5.0)
         g.spin_for(0.05)
-        assert mon.efforts[-1] == (0.05, -0.05) and plant.watchdog.recoveries == 1
+        assert mon.efforts[-1] == (0.05, -0.05) and plant.watchdog.recoveries == recoveries + 1
 
 
 @pytest.mark.parametrize("data", [[math.nan, 0.0], [0.1], [0.1, 0.2, 0.3, 0.4], [math.inf, 1.0, 0.0],

@@ -12,6 +12,7 @@ import sys
 from typing import Any, Callable, Iterable, Sequence
 
 import rclpy
+import yaml
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -63,6 +64,17 @@ class ParameterSpec:
             d.integer_range = [IntegerRange(from_value=int(max(lo, -2 ** 63)), to_value=int(min(hi, 2 ** 63 - 1)),
                                             step=0)]
         return d
+
+
+def yaml_mapping_problem(text: str) -> str | None:
+    """ParameterSpec check for a string parameter holding a YAML mapping ('' allowed)."""
+    if not text:
+        return None
+    try:
+        value = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        return f"not valid YAML: {exc}"
+    return None if isinstance(value, dict) else "must be a YAML mapping (key: value)"
 
 
 class ParameterRefused(ValueError):

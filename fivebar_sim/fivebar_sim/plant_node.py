@@ -19,7 +19,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from fivebar_msgs_py import layout, qos
 from fivebar_msgs_py.layout import array_stamp
 from fivebar_msgs_py.convert import (MessageError, command_arrays, imu_msg, joint_state_msg, ns_to_time)
-from fivebar_msgs_py.node_tools import ParameterRefused, ParameterSpec, declare_parameters, run_nodes
+from fivebar_msgs_py.node_tools import (ParameterRefused, ParameterSpec, declare_parameters, run_nodes,
+                                        yaml_mapping_problem)
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
@@ -29,16 +30,6 @@ from .dynamics import BACKENDS
 from .loop import CommandWatchdog, LoopStatistics
 from .parameters import ParameterError, load_parameters
 from .plant import FiveBarPlant
-
-
-def _yaml_mapping(text: str) -> str | None:
-    if not text:
-        return None
-    try:
-        value = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        return f"not valid YAML: {exc}"
-    return None if isinstance(value, dict) else "must be a YAML mapping of parameter overrides"
 
 
 PARAMETERS = (
@@ -52,7 +43,7 @@ PARAMETERS = (
     ParameterSpec("parameter_file", "", "parameter YAML of the plant truth ('' = the nominal file)",
                   read_only=True),
     ParameterSpec("plant_overrides_yaml", "", "nested parameter overrides as YAML (e.g. sensor noise, seed)",
-                  read_only=True, check=_yaml_mapping),
+                  read_only=True, check=yaml_mapping_problem),
     ParameterSpec("start_x_m", 0.0, "initial platform x [m] (at rest)", minimum=-1.0, maximum=1.0, read_only=True),
     ParameterSpec("start_y_m", 0.15, "initial platform y [m] (at rest)", minimum=-1.0, maximum=1.0, read_only=True),
     ParameterSpec("stop_time_s", 0.0, "stop stepping at this plant time [s] (0: run until shut down)",

@@ -7,7 +7,6 @@ and prints errors as ``fivebar <cmd>: error: ...`` on stderr (exit 2), without t
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
 
@@ -23,23 +22,14 @@ def _errors():
     return (BagError, McapFormatError, DefinitionError, OSError, ValueError)
 
 
-def _print_summary(summary: dict, as_json: bool) -> None:
-    if as_json:
-        print(json.dumps(summary, indent=2))
-        return
-    width = max(len(k) for k in summary)
-    for key, value in summary.items():
-        text = f"{value:.6g}" if isinstance(value, float) else str(value)
-        print(f"{key:<{width}}  {text}")
-
-
 def cmd_analyze(args) -> int:
     try:
         from .analyze import analyze
         summary = analyze(args.bag, args.out, args.namespace)
     except _errors() as exc:
         return _error("analyze", exc)
-    _print_summary(summary, args.json)
+    from ..cli import print_summary
+    print_summary(summary, args.json)
     return 0
 
 

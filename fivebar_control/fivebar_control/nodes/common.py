@@ -4,7 +4,11 @@ from __future__ import annotations
 import functools
 import os
 
+from fivebar_msgs_py import layout, qos
+from fivebar_msgs_py.convert import MessageError, joint_state_arrays
 from fivebar_msgs_py.node_tools import ParameterRefused, ParameterSpec
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
 
 from ..scenario import Scenario, ScenarioError, load_scenario
 
@@ -67,3 +71,34 @@ class StampJoin:
             del self.pending[old]
             self.dropped += 1
         return parts
+
+
+class SampleJoinNode(Node):
+    """A node that acts once per state sample, when joint_states and its other inputs of the same stamp
+    have all arrived. Subclasses call ``offer(stamp, key, value)`` from their other callbacks and
+    implement ``on_sample(stamp, parts)``; malformed inputs are refused, counted and logged."""
+
+    def __init__(self, name: str, keys: tuple[str, ...], **kwargs):
+        super().__init__(name, **kwargs)
+        self.join = StampJoin(keys)
+        self.rejected = 0
+        self.create_subscription(JointState, layout.JOINT_STATES, self._on_state, qos.STREAM)
+
+    def refuse(self, what: str, exc: Exception) -> None:
+        self.rejected += 1
+        self.get_logger().warning(f"{what} refused: {exc}", throttle_duration_sec=1.0)
+
+    def offer(self, stamp: int, key: str, value) -> None:
+        parts = self.join.add(stamp, key, value)
+        if parts is not None:
+            self.on_sample(stamp, parts)
+
+    def on_sample(self, stamp: int, parts: dict) -> None:
+        raise NotImplementedError
+
+    def _on_state(self, msg: JointState) -> None:
+        try:
+            stamp, position, velocity, _ = joint_state_arrays(msg)
+        except MessageError as exc:
+            return self.refuse("joint_states", exc)
+        self.offer(stamp, "state", (position, velocity))

@@ -8,20 +8,18 @@ The CTC candidate can be non-finite exactly on the Type 2 locus; the supervisor 
 from __future__ import annotations
 
 from fivebar_msgs_py import layout, qos
-from fivebar_msgs_py.convert import MessageError, command_msg, desired_fields, joint_state_arrays
+from fivebar_msgs_py.convert import MessageError, command_msg, desired_fields
 from fivebar_msgs_py.node_tools import declare_parameters, run_nodes
-from rclpy.node import Node
-from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from ..ctc import ComputedTorqueController
 from ..model import ControlModel
 from ..trajectory import DesiredMotion
 from ..virtual_constraint import VirtualConstraintController
-from .common import SCENARIO_PARAMETER, StampJoin, node_scenario
+from .common import SCENARIO_PARAMETER, SampleJoinNode, node_scenario
 
 
-class CandidateNode(Node):
+class CandidateNode(SampleJoinNode):
     """Shared shell: join (state, desired) by stamp -> law -> candidate."""
 
     node_name = ""
@@ -31,38 +29,21 @@ class CandidateNode(Node):
         raise NotImplementedError
 
     def __init__(self, **kwargs):
-        super().__init__(self.node_name, **kwargs)
+        super().__init__(self.node_name, ("state", "desired"), **kwargs)
         scenario = node_scenario(declare_parameters(self, (SCENARIO_PARAMETER,)))
         self.model = ControlModel(scenario.model_params)
         self.law = self.make_law(self.model, scenario.gains)
-        self.join = StampJoin(("state", "desired"))
-        self.rejected = 0
         self.pub = self.create_publisher(Float64MultiArray, self.topic, qos.STREAM)
-        self.create_subscription(JointState, layout.JOINT_STATES, self._on_state, qos.STREAM)
         self.create_subscription(Float64MultiArray, layout.DESIRED_MOTION, self._on_desired, qos.STREAM)
-
-    def _refuse(self, what: str, exc: Exception) -> None:
-        self.rejected += 1
-        self.get_logger().warning(f"{what} refused: {exc}", throttle_duration_sec=1.0)
-
-    def _on_state(self, msg: JointState) -> None:
-        try:
-            stamp, position, velocity, _ = joint_state_arrays(msg)
-        except MessageError as exc:
-            return self._refuse("joint_states", exc)
-        self._maybe_compute(stamp, self.join.add(stamp, "state", (position, velocity)))
 
     def _on_desired(self, msg: Float64MultiArray) -> None:
         try:
             pos, vel, acc, point, tangent, segment, stamp = desired_fields(msg)
         except MessageError as exc:
-            return self._refuse("desired_motion", exc)
-        self._maybe_compute(stamp, self.join.add(stamp, "desired",
-                                                 DesiredMotion(pos, vel, acc, point, tangent, segment)))
+            return self.refuse("desired_motion", exc)
+        self.offer(stamp, "desired", DesiredMotion(pos, vel, acc, point, tangent, segment))
 
-    def _maybe_compute(self, stamp: int, parts: dict | None) -> None:
-        if parts is None:
-            return
+    def on_sample(self, stamp: int, parts: dict) -> None:
         position, velocity = parts["state"]
         s = self.model.state(position, velocity)
         torque = self.law.torque(s, self.model.terms(s), parts["desired"])

@@ -30,7 +30,7 @@ import yaml
 from rclpy.node import Node
 
 from fivebar_msgs_py import layout, qos
-from fivebar_msgs_py.node_tools import ParameterRefused, ParameterSpec, declare_parameters, run_nodes
+from fivebar_msgs_py.node_tools import ParameterRefused, ParameterSpec, declare_parameters, run_nodes, yaml_mapping_problem
 
 from ..bag import cdr
 from ..bag.definitions import message_class, type_hash, type_hash_from_endpoint
@@ -53,18 +53,6 @@ def _check_topics(value) -> str | None:
     return None
 
 
-def _check_metadata(value) -> str | None:
-    if not value:
-        return None
-    try:
-        data = yaml.safe_load(value)
-    except yaml.YAMLError as exc:
-        return f"not valid YAML: {exc}"
-    if not isinstance(data, dict):
-        return "must be a YAML mapping (key: value)"
-    return None
-
-
 SPECS = (
     ParameterSpec("path", "", "output .mcap file ('' = fivebar_<UTC time>.mcap in the working directory)",
                   read_only=True),
@@ -74,7 +62,7 @@ SPECS = (
                   minimum=0.01, maximum=60.0),
     ParameterSpec("compression", "zstd", "chunk compression", choices=tuple(COMPRESSIONS), read_only=True),
     ParameterSpec("metadata_yaml", "", "YAML mapping stored as the bag's 'fivebar_cell' metadata",
-                  read_only=True, check=_check_metadata),
+                  read_only=True, check=yaml_mapping_problem),
 )
 
 

@@ -8,47 +8,33 @@ the CTC candidate is awaited. A blend with no finite answer is not sent (the pla
 from __future__ import annotations
 
 from fivebar_msgs_py import layout, qos
-from fivebar_msgs_py.convert import MessageError, command_arrays, command_msg, joint_state_arrays, supervisor_msg
+from fivebar_msgs_py.convert import MessageError, command_arrays, command_msg, supervisor_msg
 from fivebar_msgs_py.node_tools import declare_parameters, run_nodes
 from fivebar_sim.kinematics import inverse_condition_2x2
-from rclpy.node import Node
-from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from ..model import ControlModel
 from ..supervisor import NoFiniteCommandError, Supervisor, blend
-from .common import SCENARIO_PARAMETER, StampJoin, node_scenario
+from .common import SCENARIO_PARAMETER, SampleJoinNode, StampJoin, node_scenario
 
 
-class SupervisorNode(Node):
+class SupervisorNode(SampleJoinNode):
     def __init__(self, **kwargs):
-        super().__init__("supervisor", **kwargs)
+        super().__init__("supervisor", ("state", "ctc", "vc"), **kwargs)
         scenario = node_scenario(declare_parameters(self, (SCENARIO_PARAMETER,)))
         self.model = ControlModel(scenario.model_params)
         self.supervisor = Supervisor(scenario.gains.epsilon)
         self.ctc_only = scenario.controller == "ctc"
-        self.join = StampJoin(("state", "ctc") if self.ctc_only else ("state", "ctc", "vc"))
-        self.rejected = 0
+        if self.ctc_only:
+            self.join = StampJoin(("state", "ctc"))
         self.no_finite = 0
         self.pub_command = self.create_publisher(Float64MultiArray, layout.COMMAND, qos.STREAM)
         self.pub_status = self.create_publisher(Float64MultiArray, layout.SUPERVISOR_STATUS, qos.STREAM)
-        self.create_subscription(JointState, layout.JOINT_STATES, self._on_state, qos.STREAM)
         self.create_subscription(Float64MultiArray, layout.CTC_COMMAND, lambda m: self._on_candidate("ctc", m),
                                  qos.STREAM)
         if not self.ctc_only:
             self.create_subscription(Float64MultiArray, layout.VC_COMMAND, lambda m: self._on_candidate("vc", m),
                                      qos.STREAM)
-
-    def _refuse(self, what: str, exc: Exception) -> None:
-        self.rejected += 1
-        self.get_logger().warning(f"{what} refused: {exc}", throttle_duration_sec=1.0)
-
-    def _on_state(self, msg: JointState) -> None:
-        try:
-            stamp, position, velocity, _ = joint_state_arrays(msg)
-        except MessageError as exc:
-            return self._refuse("joint_states", exc)
-        self._maybe_blend(stamp, self.join.add(stamp, "state", (position, velocity)))
 
     def _on_candidate(self, key: str, msg: Float64MultiArray) -> None:
         try:
@@ -56,12 +42,10 @@ class SupervisorNode(Node):
             if stamp is None:
                 raise MessageError("a candidate must carry the stamp of its state sample")
         except MessageError as exc:
-            return self._refuse(f"{key} candidate", exc)
-        self._maybe_blend(stamp, self.join.add(stamp, key, torque))
+            return self.refuse(f"{key} candidate", exc)
+        self.offer(stamp, key, torque)
 
-    def _maybe_blend(self, stamp: int, parts: dict | None) -> None:
-        if parts is None:
-            return
+    def on_sample(self, stamp: int, parts: dict) -> None:
         position, velocity = parts["state"]
         t = self.model.terms(self.model.state(position, velocity))
         r = inverse_condition_2x2(t.a11, t.a12, t.a21, t.a22)
