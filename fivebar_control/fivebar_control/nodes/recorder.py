@@ -24,13 +24,15 @@ from __future__ import annotations
 
 import datetime as _dt
 import os
+import sys
 import time
 
 import yaml
 from rclpy.node import Node
 
 from fivebar_msgs_py import layout, qos
-from fivebar_msgs_py.node_tools import ParameterRefused, ParameterSpec, declare_parameters, run_nodes, yaml_mapping_problem
+from fivebar_msgs_py.node_tools import (ParameterRefused, ParameterSpec, declare_parameters, run_nodes,
+                                        yaml_mapping_problem)
 
 from ..bag import cdr
 from ..bag.definitions import message_class, type_hash, type_hash_from_endpoint
@@ -164,7 +166,11 @@ class Recorder(Node):
         if not self._writer.finished:
             self._writer.finish()
             total = sum(self.message_counts.values())
-            self.get_logger().info(f"wrote {total} messages to {self.path}")
+            text = f"wrote {total} messages to {self.path}"
+            if self.context.ok():
+                self.get_logger().info(text)
+            else:  # after SIGINT the context is down and /rosout can no longer be published
+                print(f"[recorder] {text}", file=sys.stderr)
 
     def destroy_node(self):
         self.close()
