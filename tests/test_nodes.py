@@ -128,3 +128,14 @@ def test_goals_unreachable_refused_reachable_planned():
         assert g.spin_until(lambda: traj.planner.end_time_s > end_before, 5.0)
         assert traj.planner.waypoints[-1] == (0.02, 0.14)
         assert traj.planner.end_time_s == pytest.approx(end_before + 0.4)
+
+
+def test_trajectory_waypoints_from_parameters():
+    with graph() as g:
+        traj = g.add(TrajectoryGeneratorNode, waypoints=[0.0, 0.15, 0.02, 0.13, 0.0, 0.15], segment_duration_s=0.3)
+        assert traj.planner.waypoints == [(0.0, 0.15), (0.02, 0.13), (0.0, 0.15)]
+        assert traj.planner.end_time_s == pytest.approx(0.6)
+        with pytest.raises(ParameterRefused, match="waypoint 1"):
+            g.add(TrajectoryGeneratorNode, waypoints=[0.0, 0.15, 0.5, 0.5])      # unreachable, named
+        with pytest.raises(ParameterRefused, match="pairs"):
+            g.add(TrajectoryGeneratorNode, waypoints=[0.0, 0.15, 0.02])

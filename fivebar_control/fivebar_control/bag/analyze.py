@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import sys
 from pathlib import Path
 from typing import Sequence
 
@@ -333,6 +334,10 @@ def write_report(out: Path, bag: str, summary: dict, info: dict, files: Sequence
 def analyze(bag: str | os.PathLike, out: str | os.PathLike | None = None, namespace: str | None = None) -> dict:
     """Write figures, summary.json and report.md for ``bag`` into ``out``; returns the summary."""
     record, info = read_run(bag, namespace)
+    if info.get("truncated"):
+        print(f"fivebar analyze: {bag} is truncated (the recorder did not close it): read every complete "
+              f"message, {info.get('unread_s', 0):.3f} s could not be read, up to {info.get('possible_loss_s')} s "
+              "buffered at the end may be lost unseen", file=sys.stderr)
     if len(record) == 0:
         raise BagError(f"{bag}: no joint_states sample to analyze")
     out = Path(out) if out is not None else Path(bag).with_suffix("").parent / (Path(bag).stem + "_analysis")

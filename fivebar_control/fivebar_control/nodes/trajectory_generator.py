@@ -1,7 +1,9 @@
 """`trajectory_generator` node: the desired platform motion for every state sample.
 
 On each joint_states sample (stamp t) it publishes desired_motion for t (layout.DESIRED_FIELDS),
-the plan's time origin being the first sample. The plan (waypoints) is latched on planned_path.
+the plan's time origin being the first sample. The waypoints come from the scenario, or from the
+`waypoints` parameter ([x0, y0, x1, y1, ...] in metres, the first is the start) with
+`segment_duration_s` (0: the scenario's). The plan (waypoints) is latched on planned_path.
 A geometry_msgs/PointStamped on `goal` adds a quintic segment (Planner.add_goal); an infeasible
 goal is refused with a logged reason and the running motion is not disturbed.
 """
@@ -11,9 +13,11 @@ import math
 
 from fivebar_msgs_py import layout, qos
 from fivebar_msgs_py.convert import MessageError, desired_msg, joint_state_arrays, planned_path_msg
-from fivebar_msgs_py.node_tools import ParameterSpec, declare_parameters, run_nodes
+from fivebar_msgs_py.node_tools import ParameterRefused, ParameterSpec, declare_parameters, run_nodes
 from geometry_msgs.msg import PointStamped, PoseArray
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -26,7 +30,23 @@ PARAMETERS = (
     SCENARIO_PARAMETER,
     ParameterSpec("goal_segment_duration_s", 0.4, "duration of a segment planned to a run-time goal [s]",
                   minimum=0.01, maximum=600.0),
+    ParameterSpec("segment_duration_s", 0.0, "duration of each segment of `waypoints` [s] (0: the scenario's)",
+                  minimum=0.0, maximum=600.0, read_only=True),
 )
+
+
+def waypoints_parameter(node: Node) -> list[tuple[float, float]] | None:
+    """The optional `waypoints` parameter as (x, y) pairs, or None when not given."""
+    value = node.declare_parameter(
+        "waypoints", Parameter.Type.DOUBLE_ARRAY,
+        ParameterDescriptor(description="[x0, y0, x1, y1, ...] in metres, the first is the start; "
+                            "empty: the scenario's waypoints", read_only=True)).value
+    if value is None or len(value) == 0:
+        return None
+    if len(value) % 2 or len(value) < 4:
+        raise ParameterRefused(f"trajectory_generator: parameter 'waypoints' refused: need x, y pairs for at "
+                               f"least two points, got {len(value)} values")
+    return [(float(value[i]), float(value[i + 1])) for i in range(0, len(value), 2)]
 
 
 class TrajectoryGeneratorNode(Node):
@@ -34,7 +54,12 @@ class TrajectoryGeneratorNode(Node):
         super().__init__("trajectory_generator", **kwargs)
         values = declare_parameters(self, PARAMETERS)
         scenario = node_scenario(values)
-        self.planner = Planner(scenario.plant_params, scenario.waypoints, scenario.segment_duration_s)
+        waypoints = waypoints_parameter(self) or scenario.waypoints
+        durations = values["segment_duration_s"] or scenario.segment_duration_s
+        try:
+            self.planner = Planner(scenario.plant_params, waypoints, durations)
+        except TrajectoryError as exc:
+            raise ParameterRefused(f"trajectory_generator: waypoints refused: {exc}") from None
         self.kin = scenario.trajectory().kin
         self.origin_ns = None
         self.last_stamp_ns = None
