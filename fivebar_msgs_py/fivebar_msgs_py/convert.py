@@ -68,6 +68,16 @@ def joint_state_arrays(msg: JointState) -> tuple[int, np.ndarray, np.ndarray, np
 
 
 # ---- IMU --------------------------------------------------------------------------------------
+_COVARIANCES: dict[float, np.ndarray] = {}
+
+
+def _diagonal_covariance(std: float) -> np.ndarray:
+    cov = _COVARIANCES.get(std)
+    if cov is None:
+        cov = _COVARIANCES[std] = np.diag([std * std] * 3).reshape(9)
+    return cov
+
+
 def imu_msg(stamp_ns: int, linear_acceleration, angular_velocity, accel_std: float, gyro_std: float) -> Imu:
     msg = Imu()
     msg.header.stamp = ns_to_time(stamp_ns)
@@ -76,9 +86,8 @@ def imu_msg(stamp_ns: int, linear_acceleration, angular_velocity, accel_std: flo
     a, w = linear_acceleration, angular_velocity
     msg.linear_acceleration.x, msg.linear_acceleration.y, msg.linear_acceleration.z = float(a[0]), float(a[1]), float(a[2])
     msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = float(w[0]), float(w[1]), float(w[2])
-    for i in (0, 4, 8):
-        msg.linear_acceleration_covariance[i] = accel_std ** 2
-        msg.angular_velocity_covariance[i] = gyro_std ** 2
+    msg.linear_acceleration_covariance = _diagonal_covariance(accel_std)
+    msg.angular_velocity_covariance = _diagonal_covariance(gyro_std)
     return msg
 
 
