@@ -254,7 +254,7 @@ def test_general_law_in_three_dof_realises_eq35_and_is_minimum_norm(seed):
     Z = np.zeros((n, n))
     K = np.block([[M_a, Z, -B.T], [Z, M_r, -A.T], [B, A, Z]])
     sol = np.linalg.solve(K, np.concatenate([tau - c_a, -c_r, -bias]))
-    qdd, xdd = sol[:n], sol[n:2 * n]
+    xdd = sol[n:2 * n]
     V_c = orthonormal_rows(t_s)
     assert np.allclose(V_c @ V_c.T, np.eye(n - 1), atol=1e-12) and np.allclose(V_c @ t_s, 0.0, atol=1e-12)
     xidd1, xiddc = t_s @ M_r @ xdd, V_c @ M_r @ xdd

@@ -267,7 +267,7 @@ def test_imu_reads_the_true_platform_acceleration_and_gravity():
     plant.step(tau)
     checked = 0
     for _ in range(50):
-        cur, (joints, imu) = plant.truth(), plant.measure()
+        cur, (_, imu) = plant.truth(), plant.measure()
         plant.step(tau)
         nxt = plant.truth()
         true_acc = np.array(cur.platform_acceleration)

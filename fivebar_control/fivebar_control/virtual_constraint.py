@@ -24,8 +24,6 @@ unbounded; h is then frozen at the nearest path point (h' = 0).
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from fivebar_sim.kinematics import free_direction_2x2
