@@ -139,3 +139,37 @@ def test_trajectory_waypoints_from_parameters():
             g.add(TrajectoryGeneratorNode, waypoints=[0.0, 0.15, 0.5, 0.5])      # unreachable, named
         with pytest.raises(ParameterRefused, match="pairs"):
             g.add(TrajectoryGeneratorNode, waypoints=[0.0, 0.15, 0.02])
+
+
+def test_cell_survives_controllers_stopping_and_resumes(tmp_path):
+    """Real time: the controllers stop mid-motion -> watchdog zeroes the torque and reports it;
+    they come back -> the cell tracks the plan again."""
+    import yaml
+    from fivebar_control.metrics import platform_positions
+    from fivebar_control.scenario import load_scenario
+
+    spec = tmp_path / "slow.yaml"
+    spec.write_text(yaml.safe_dump({"waypoints": [[0.0, 0.15], [0.02, 0.135]], "segment_duration_s": 1.5,
+                                    "controller": "multi"}))
+    scenario = load_scenario(str(spec))
+    with graph() as g:
+        plant = g.add(PlantNode, **plant_params(min_state_subscribers=4))
+        traj = g.add(TrajectoryGeneratorNode, scenario=str(spec))
+        controllers = [g.add(cls, scenario=str(spec)) for cls in (CtcNode, VcNode, SupervisorNode)]
+        mon = Recorder(g)
+        assert g.spin_until(lambda: plant.plant.time_s > 0.3 and not plant.watchdog.fault, 20.0)
+        faults = plant.watchdog.faults_total
+        for node in controllers:                       # the controllers stop
+            g.executor.remove_node(node)
+        assert g.spin_until(lambda: plant.watchdog.fault, 5.0)
+        g.spin_for(0.05)
+        assert mon.efforts[-1] == (0.0, 0.0) and plant.watchdog.faults_total == faults + 1
+        assert DiagnosticStatus.ERROR in mon.levels
+        for node in controllers:                       # and come back
+            g.executor.add_node(node)
+        assert g.spin_until(lambda: not plant.watchdog.fault, 5.0)
+        assert g.spin_until(lambda: plant.plant.time_s > 2.0, 30.0)
+        joints, _ = plant.plant.measure()
+        x = platform_positions(traj.kin, joints.position[None, :])[0]
+        goal = scenario.waypoints[-1]
+        assert math.hypot(x[0] - goal[0], x[1] - goal[1]) < 1e-3      # back on the plan, at its end
