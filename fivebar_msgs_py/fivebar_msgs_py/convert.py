@@ -25,7 +25,8 @@ def ns_to_time(ns: int) -> Time:
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
-def _finite(values, what: str):
+def check_finite(values, what: str):
+    """``values`` unchanged, or MessageError naming ``what`` if one is not finite."""
     if not all(map(math.isfinite, values)):
         raise MessageError(f"{what}: non-finite value in {list(values)}")
     return values
@@ -61,7 +62,7 @@ def joint_state_arrays(msg: JointState) -> tuple[int, np.ndarray, np.ndarray, np
         values = getattr(msg, field)
         if len(values) != len(JOINT_NAMES):
             raise MessageError(f"joint_states.{field}: {len(values)} values for {len(JOINT_NAMES)} joints")
-        _finite(values, f"joint_states.{field}")
+        check_finite(values, f"joint_states.{field}")
         values = np.array(values, dtype=float)
         out.append(values if order is None else values[order])
     return array_stamp(time_to_ns(msg.header.stamp)), out[0], out[1], out[2]
@@ -93,8 +94,8 @@ def imu_msg(stamp_ns: int, linear_acceleration, angular_velocity, accel_std: flo
 
 def imu_arrays(msg: Imu) -> tuple[int, np.ndarray, np.ndarray]:
     a, w = msg.linear_acceleration, msg.angular_velocity
-    return (time_to_ns(msg.header.stamp), _finite(np.array([a.x, a.y, a.z]), "imu.linear_acceleration"),
-            _finite(np.array([w.x, w.y, w.z]), "imu.angular_velocity"))
+    return (time_to_ns(msg.header.stamp), check_finite(np.array([a.x, a.y, a.z]), "imu.linear_acceleration"),
+            check_finite(np.array([w.x, w.y, w.z]), "imu.angular_velocity"))
 
 
 # ---- Float64MultiArray payloads ------------------------------------------------------------------
@@ -111,16 +112,25 @@ def _array_msg(values, fields: tuple[str, ...]) -> Float64MultiArray:
     return msg
 
 
+def command_row(torque, state_stamp_ns: int) -> tuple:
+    """The values of a command array (layout.COMMAND_FIELDS)."""
+    return (torque[0], torque[1], state_stamp_ns)
+
+
 def command_msg(torque, state_stamp_ns: int) -> Float64MultiArray:
     """A torque command (or candidate) answering the joint_states sample stamped state_stamp_ns.
 
     Candidates may be non-finite (the CTC exactly on the Type 2 locus); the supervisor decides."""
-    return _array_msg((torque[0], torque[1], state_stamp_ns), COMMAND_FIELDS)
+    return _array_msg(command_row(torque, state_stamp_ns), COMMAND_FIELDS)
 
 
 def command_arrays(msg: Float64MultiArray, *, allow_non_finite: bool = False) -> tuple[tuple[float, float], int | None]:
     """((tau_q11, tau_q21) [N m], state_stamp_ns or None for a bare 2-value command)."""
-    data = msg.data
+    return command_fields(msg.data, allow_non_finite=allow_non_finite)
+
+
+def command_fields(data, *, allow_non_finite: bool = False) -> tuple[tuple[float, float], int | None]:
+    """:func:`command_arrays` on the array's values (a typed or a serialized message's data)."""
     if len(data) not in (2, len(COMMAND_FIELDS)):
         raise MessageError(f"command: expected 2 torques (+ state stamp), got {len(data)} values")
     tau = (float(data[0]), float(data[1]))
@@ -134,24 +144,37 @@ def command_arrays(msg: Float64MultiArray, *, allow_non_finite: bool = False) ->
     return tau, int(stamp)
 
 
-def desired_msg(desired, stamp_ns: int) -> Float64MultiArray:
-    """``desired`` has position, velocity, acceleration, path_point, path_tangent, segment_index."""
+def desired_row(desired, stamp_ns: int) -> tuple:
+    """The values of a desired_motion array (layout.DESIRED_FIELDS); ``desired`` has position, velocity,
+    acceleration, path_point, path_tangent, segment_index."""
     d = desired
-    return _array_msg((*d.position, *d.velocity, *d.acceleration, *d.path_point, *d.path_tangent,
-                       d.segment_index, stamp_ns), DESIRED_FIELDS)
+    return (*d.position, *d.velocity, *d.acceleration, *d.path_point, *d.path_tangent, d.segment_index, stamp_ns)
+
+
+def desired_msg(desired, stamp_ns: int) -> Float64MultiArray:
+    return _array_msg(desired_row(desired, stamp_ns), DESIRED_FIELDS)
 
 
 def desired_fields(msg: Float64MultiArray) -> tuple[tuple, tuple, tuple, tuple, tuple, int, int]:
     """(position, velocity, acceleration, path_point, path_tangent, segment_index, stamp_ns)."""
-    v = msg.data
+    return desired_values(msg.data)
+
+
+def desired_values(v) -> tuple[tuple, tuple, tuple, tuple, tuple, int, int]:
+    """:func:`desired_fields` on the array's values (a typed or a serialized message's data)."""
     if len(v) != len(DESIRED_FIELDS):
         raise MessageError(f"desired_motion: expected {len(DESIRED_FIELDS)} values, got {len(v)}")
-    _finite(v, "desired_motion")
+    check_finite(v, "desired_motion")
     return ((v[0], v[1]), (v[2], v[3]), (v[4], v[5]), (v[6], v[7]), (v[8], v[9]), int(v[10]), int(v[11]))
 
 
+def supervisor_row(inverse_condition: float, sigma: float, state_stamp_ns: int) -> tuple:
+    """The values of a supervisor/status array (layout.SUPERVISOR_FIELDS)."""
+    return (inverse_condition, sigma, state_stamp_ns)
+
+
 def supervisor_msg(inverse_condition: float, sigma: float, state_stamp_ns: int) -> Float64MultiArray:
-    return _array_msg((inverse_condition, sigma, state_stamp_ns), SUPERVISOR_FIELDS)
+    return _array_msg(supervisor_row(inverse_condition, sigma, state_stamp_ns), SUPERVISOR_FIELDS)
 
 
 # ---- plan ---------------------------------------------------------------------------------------

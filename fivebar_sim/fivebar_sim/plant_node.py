@@ -16,9 +16,9 @@ import time
 
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from fivebar_msgs_py import layout, qos
+from fivebar_msgs_py import layout, qos, wire
 from fivebar_msgs_py.layout import array_stamp
-from fivebar_msgs_py.convert import (MessageError, command_arrays, imu_msg, joint_state_msg, ns_to_time)
+from fivebar_msgs_py.convert import MessageError, command_fields, imu_msg, ns_to_time
 from fivebar_msgs_py.node_tools import (ParameterRefused, ParameterSpec, declare_parameters, run_nodes,
                                         yaml_mapping_problem)
 from rclpy.node import Node
@@ -96,7 +96,7 @@ class PlantNode(Node):
         self.pub_imu = self.create_publisher(Imu, layout.IMU, qos.STREAM)
         self.pub_clock = self.create_publisher(Clock, layout.CLOCK, qos.CLOCK) if self.mode == "lockstep" else None
         self.pub_diag = self.create_publisher(DiagnosticArray, layout.DIAGNOSTICS, qos.STREAM)
-        self.create_subscription(Float64MultiArray, layout.COMMAND, self._on_command, qos.STREAM)
+        self.create_subscription(Float64MultiArray, layout.COMMAND, self._on_command, qos.STREAM, raw=True)
         self._start_timer = self.create_timer(0.01, self._try_start)
         self._wait_timer = None
         self._tick_timer = None
@@ -139,7 +139,7 @@ class PlantNode(Node):
         if self.pub_clock is not None:
             self.pub_clock.publish(Clock(clock=ns_to_time(stamp)))
         self.sample_stamp_ns, self.sample_wall_ns, self.answered = array_stamp(stamp), time.monotonic_ns(), False
-        self.pub_joints.publish(joint_state_msg(stamp, joints.position, joints.velocity, joints.effort))
+        self.pub_joints.publish(wire.encode_joint_state(stamp, joints.position, joints.velocity, joints.effort))
         p = self.params
         self.pub_imu.publish(imu_msg(stamp, imu.linear_acceleration, imu.angular_velocity,
                                      p.imu_accel_noise_std_mps2, p.imu_gyro_noise_std_rad_s))
@@ -164,9 +164,9 @@ class PlantNode(Node):
         self.publish_sample()
 
     # ---- commands ---------------------------------------------------------------------------
-    def _on_command(self, msg: Float64MultiArray) -> None:
+    def _on_command(self, data: bytes) -> None:
         try:
-            tau, stamp = command_arrays(msg)
+            tau, stamp = command_fields(wire.decode_array(data))
         except MessageError as exc:
             self.watchdog.rejected += 1
             self.watchdog.last_rejection = str(exc)

@@ -4,8 +4,8 @@ from __future__ import annotations
 import functools
 import os
 
-from fivebar_msgs_py import layout, qos
-from fivebar_msgs_py.convert import MessageError, joint_state_arrays
+from fivebar_msgs_py import layout, qos, wire
+from fivebar_msgs_py.convert import MessageError
 from fivebar_msgs_py.node_tools import ParameterRefused, ParameterSpec
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -76,13 +76,14 @@ class StampJoin:
 class SampleJoinNode(Node):
     """A node that acts once per state sample, when joint_states and its other inputs of the same stamp
     have all arrived. Subclasses call ``offer(stamp, key, value)`` from their other callbacks and
-    implement ``on_sample(stamp, parts)``; malformed inputs are refused, counted and logged."""
+    implement ``on_sample(stamp, parts)``; malformed inputs are refused, counted and logged.
+    The per-period topics are taken and sent serialized (:mod:`fivebar_msgs_py.wire`)."""
 
     def __init__(self, name: str, keys: tuple[str, ...], **kwargs):
         super().__init__(name, **kwargs)
         self.join = StampJoin(keys)
         self.rejected = 0
-        self.create_subscription(JointState, layout.JOINT_STATES, self._on_state, qos.STREAM)
+        self.create_subscription(JointState, layout.JOINT_STATES, self._on_state, qos.STREAM, raw=True)
 
     def refuse(self, what: str, exc: Exception) -> None:
         self.rejected += 1
@@ -96,9 +97,9 @@ class SampleJoinNode(Node):
     def on_sample(self, stamp: int, parts: dict) -> None:
         raise NotImplementedError
 
-    def _on_state(self, msg: JointState) -> None:
+    def _on_state(self, data: bytes) -> None:
         try:
-            stamp, position, velocity, _ = joint_state_arrays(msg)
+            stamp, position, velocity, _ = wire.decode_joint_state(data)
         except MessageError as exc:
             return self.refuse("joint_states", exc)
         self.offer(stamp, "state", (position, velocity))

@@ -7,8 +7,8 @@ The CTC candidate can be non-finite exactly on the Type 2 locus; the supervisor 
 """
 from __future__ import annotations
 
-from fivebar_msgs_py import layout, qos
-from fivebar_msgs_py.convert import MessageError, command_msg, desired_fields
+from fivebar_msgs_py import layout, qos, wire
+from fivebar_msgs_py.convert import MessageError, desired_values
 from fivebar_msgs_py.node_tools import declare_parameters, run_nodes
 from std_msgs.msg import Float64MultiArray
 
@@ -34,11 +34,11 @@ class CandidateNode(SampleJoinNode):
         self.model = ControlModel(scenario.model_params)
         self.law = self.make_law(self.model, scenario.gains)
         self.pub = self.create_publisher(Float64MultiArray, self.topic, qos.STREAM)
-        self.create_subscription(Float64MultiArray, layout.DESIRED_MOTION, self._on_desired, qos.STREAM)
+        self.create_subscription(Float64MultiArray, layout.DESIRED_MOTION, self._on_desired, qos.STREAM, raw=True)
 
-    def _on_desired(self, msg: Float64MultiArray) -> None:
+    def _on_desired(self, data: bytes) -> None:
         try:
-            pos, vel, acc, point, tangent, segment, stamp = desired_fields(msg)
+            pos, vel, acc, point, tangent, segment, stamp = desired_values(wire.decode_array(data))
         except MessageError as exc:
             return self.refuse("desired_motion", exc)
         self.offer(stamp, "desired", DesiredMotion(pos, vel, acc, point, tangent, segment))
@@ -47,7 +47,7 @@ class CandidateNode(SampleJoinNode):
         position, velocity = parts["state"]
         s = self.model.state(position, velocity)
         torque = self.law.torque(s, self.model.terms(s), parts["desired"])
-        self.pub.publish(command_msg(torque, stamp))
+        self.pub.publish(wire.encode_command(torque, stamp))
 
 
 class CtcNode(CandidateNode):

@@ -7,8 +7,8 @@ the CTC candidate is awaited. A blend with no finite answer is not sent (the pla
 """
 from __future__ import annotations
 
-from fivebar_msgs_py import layout, qos
-from fivebar_msgs_py.convert import MessageError, command_arrays, command_msg, supervisor_msg
+from fivebar_msgs_py import layout, qos, wire
+from fivebar_msgs_py.convert import MessageError, command_fields
 from fivebar_msgs_py.node_tools import declare_parameters, run_nodes
 from fivebar_sim.kinematics import inverse_condition_2x2
 from std_msgs.msg import Float64MultiArray
@@ -31,14 +31,14 @@ class SupervisorNode(SampleJoinNode):
         self.pub_command = self.create_publisher(Float64MultiArray, layout.COMMAND, qos.STREAM)
         self.pub_status = self.create_publisher(Float64MultiArray, layout.SUPERVISOR_STATUS, qos.STREAM)
         self.create_subscription(Float64MultiArray, layout.CTC_COMMAND, lambda m: self._on_candidate("ctc", m),
-                                 qos.STREAM)
+                                 qos.STREAM, raw=True)
         if not self.ctc_only:
             self.create_subscription(Float64MultiArray, layout.VC_COMMAND, lambda m: self._on_candidate("vc", m),
-                                     qos.STREAM)
+                                     qos.STREAM, raw=True)
 
-    def _on_candidate(self, key: str, msg: Float64MultiArray) -> None:
+    def _on_candidate(self, key: str, data: bytes) -> None:
         try:
-            torque, stamp = command_arrays(msg, allow_non_finite=True)
+            torque, stamp = command_fields(wire.decode_array(data), allow_non_finite=True)
             if stamp is None:
                 raise MessageError("a candidate must carry the stamp of its state sample")
         except MessageError as exc:
@@ -50,14 +50,14 @@ class SupervisorNode(SampleJoinNode):
         t = self.model.terms(self.model.state(position, velocity))
         r = inverse_condition_2x2(t.a11, t.a12, t.a21, t.a22)
         sigma = 0.0 if self.ctc_only else self.supervisor.weight(r)
-        self.pub_status.publish(supervisor_msg(r, sigma, stamp))
+        self.pub_status.publish(wire.encode_supervisor(r, sigma, stamp))
         try:
             torque = blend(sigma, parts.get("vc", (0.0, 0.0)), parts["ctc"])
         except NoFiniteCommandError as exc:
             self.no_finite += 1
             self.get_logger().error(f"no command sent: {exc}", throttle_duration_sec=1.0)
             return
-        self.pub_command.publish(command_msg(torque, stamp))
+        self.pub_command.publish(wire.encode_command(torque, stamp))
 
 
 def main(args=None) -> int:

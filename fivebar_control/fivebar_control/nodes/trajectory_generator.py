@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import math
 
-from fivebar_msgs_py import layout, qos
-from fivebar_msgs_py.convert import MessageError, desired_msg, joint_state_arrays, planned_path_msg
+import numpy as np
+
+from fivebar_msgs_py import layout, qos, wire
+from fivebar_msgs_py.convert import MessageError, planned_path_msg
 from fivebar_msgs_py.node_tools import ParameterRefused, ParameterSpec, declare_parameters, run_nodes
 from geometry_msgs.msg import PointStamped, PoseArray
 from rcl_interfaces.msg import ParameterDescriptor
@@ -68,7 +70,7 @@ class TrajectoryGeneratorNode(Node):
         self.refused_goals = 0
         self.pub_desired = self.create_publisher(Float64MultiArray, layout.DESIRED_MOTION, qos.STREAM)
         self.pub_path = self.create_publisher(PoseArray, layout.PLANNED_PATH, qos.LATCHED)
-        self.create_subscription(JointState, layout.JOINT_STATES, self._on_state, qos.STREAM)
+        self.create_subscription(JointState, layout.JOINT_STATES, self._on_state, qos.STREAM, raw=True)
         self.create_subscription(PointStamped, layout.GOAL, self._on_goal, qos.STREAM)
         self._publish_plan(0)
 
@@ -78,9 +80,9 @@ class TrajectoryGeneratorNode(Node):
     def plan_time_s(self, stamp_ns: int) -> float:
         return (stamp_ns - self.origin_ns) * 1e-9
 
-    def _on_state(self, msg: JointState) -> None:
+    def _on_state(self, data: bytes) -> None:
         try:
-            stamp, position, _, _ = joint_state_arrays(msg)
+            stamp, position, _, _ = wire.decode_joint_state(data)
         except MessageError as exc:
             self.rejected_samples += 1
             self.get_logger().warning(f"joint_states refused: {exc}", throttle_duration_sec=1.0)
@@ -89,7 +91,7 @@ class TrajectoryGeneratorNode(Node):
             self.origin_ns = stamp
         self.last_stamp_ns = stamp
         self.last_position = position
-        self.pub_desired.publish(desired_msg(self.planner.sample(self.plan_time_s(stamp)), stamp))
+        self.pub_desired.publish(wire.encode_desired(self.planner.sample(self.plan_time_s(stamp)), stamp))
 
     def _on_goal(self, msg: PointStamped) -> None:
         goal = (msg.point.x, msg.point.y)
@@ -98,7 +100,7 @@ class TrajectoryGeneratorNode(Node):
                 raise TrajectoryError(f"goal {list(goal)} refused: non-finite coordinate")
             if self.last_position is None:
                 raise TrajectoryError(f"goal {list(goal)} refused: no joint_states received yet")
-            platform = platform_positions(self.kin, self.last_position[None, :])[0]
+            platform = platform_positions(self.kin, np.array(self.last_position)[None, :])[0]
             piece = self.planner.add_goal(goal, self.get_parameter("goal_segment_duration_s").value,
                                           self.plan_time_s(self.last_stamp_ns), platform)
         except TrajectoryError as exc:

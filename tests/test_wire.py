@@ -1,0 +1,89 @@
+"""The fixed-layout CDR codec of the hot messages agrees with rclpy's serializer, and refuses garbage."""
+import math
+
+import numpy as np
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from fivebar_msgs_py import convert, layout, wire
+from fivebar_msgs_py.convert import MessageError
+
+rng = np.random.default_rng(3)
+
+
+@pytest.mark.parametrize("stamp", [0, 1_000_000, 4_300_000_000, 1_797_112_262_645_673_216])
+def test_joint_state_round_trips_with_rclpy(stamp):
+    pos, vel, eff = rng.normal(size=5), rng.normal(size=5), rng.normal(size=2)
+    data = wire.encode_joint_state(stamp, pos, vel, eff)
+    msg = deserialize_message(data, JointState)                     # rclpy reads our bytes
+    assert list(msg.name) == list(layout.JOINT_NAMES) and msg.header.frame_id == layout.WORLD_FRAME
+    assert convert.time_to_ns(msg.header.stamp) == stamp
+    assert np.array_equal(msg.position, pos) and np.array_equal(msg.velocity, vel)
+    assert list(msg.effort) == [eff[0], eff[1], 0.0, 0.0, 0.0]
+    typed = serialize_message(convert.joint_state_msg(stamp, pos, vel, eff))
+    for raw in (data, typed):                                        # we read rclpy's bytes and ours
+        s, p, v, e = wire.decode_joint_state(raw)
+        ref = convert.joint_state_arrays(deserialize_message(raw, JointState))
+        assert s == ref[0] == layout.array_stamp(stamp)
+        assert np.array_equal(p, ref[1]) and np.array_equal(v, ref[2]) and np.array_equal(e, ref[3])
+
+
+def test_joint_state_in_another_order_is_reordered():
+    msg = convert.joint_state_msg(5, range(5), range(5), (1.0, 2.0))
+    order = [4, 2, 0, 3, 1]
+    msg.name = [msg.name[i] for i in order]
+    msg.position, msg.velocity, msg.effort = ([list(f)[i] for i in order] for f in (msg.position, msg.velocity,
+                                                                                     msg.effort))
+    _, p, v, e = wire.decode_joint_state(serialize_message(msg))
+    assert list(p) == [0, 1, 2, 3, 4] and list(e) == [1.0, 2.0, 0.0, 0.0, 0.0]
+
+
+@pytest.mark.parametrize("field,values", [("position", [0.0, math.nan, 0, 0, 0]), ("velocity", [0.0] * 4),
+                                          ("effort", [math.inf] * 5)])
+def test_bad_joint_states_are_refused(field, values):
+    msg = convert.joint_state_msg(5, [0.0] * 5, [0.0] * 5, (0.0, 0.0))
+    setattr(msg, field, values)
+    with pytest.raises(MessageError, match=field):
+        wire.decode_joint_state(serialize_message(msg))
+
+
+def test_truncated_or_foreign_joint_states_are_refused():
+    data = wire.encode_joint_state(5, [0.0] * 5, [0.0] * 5, (0.0, 0.0))
+    with pytest.raises(MessageError):
+        wire.decode_joint_state(data[:-30])
+    msg = convert.joint_state_msg(5, [0.0] * 5, [0.0] * 5, (0.0, 0.0))
+    msg.name = ["a", "b", "c", "d", "e"]
+    with pytest.raises(MessageError, match="joints"):
+        wire.decode_joint_state(serialize_message(msg))
+
+
+@pytest.mark.parametrize("fields", [layout.COMMAND_FIELDS, layout.DESIRED_FIELDS, layout.SUPERVISOR_FIELDS])
+def test_arrays_round_trip_with_rclpy(fields):
+    values = rng.normal(size=len(fields)).tolist()
+    data = wire.encode_array(values, fields)
+    msg = deserialize_message(data, Float64MultiArray)
+    assert list(msg.data) == values
+    assert msg.layout.dim[0].label == ",".join(fields) and msg.layout.dim[0].size == len(fields)
+    assert wire.decode_array(data) == tuple(values)
+    assert wire.decode_array(serialize_message(convert._array_msg(values, fields))) == tuple(values)
+
+
+@pytest.mark.parametrize("dims", [0, 1, 3])
+def test_arrays_with_any_layout_decode(dims):
+    msg = Float64MultiArray(data=[1.5, -2.0, 3.25])
+    msg.layout.dim = [MultiArrayDimension(label="x" * (i + 1), size=3, stride=3) for i in range(dims)]
+    msg.layout.data_offset = 7
+    assert wire.decode_array(serialize_message(msg)) == (1.5, -2.0, 3.25)
+    assert wire.decode_array(serialize_message(Float64MultiArray())) == ()
+
+
+def test_command_bytes_validate_like_typed_commands():
+    assert convert.command_fields(wire.decode_array(wire.encode_command((0.1, -0.2), 7_000_000))) == \
+        ((0.1, -0.2), 7_000_000)
+    for bad in ([0.1], [math.nan, 0.0], [0.1, 0.2, 0.5]):
+        with pytest.raises(MessageError):
+            convert.command_fields(wire.decode_array(serialize_message(Float64MultiArray(data=bad))))
+    with pytest.raises(MessageError):
+        wire.decode_array(wire.encode_command((0.1, 0.2), 5)[:-5])
