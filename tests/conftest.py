@@ -7,3 +7,17 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 # a private domain per test run (0 is everybody's default); 1..100 keeps ports in the valid range
 os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
 os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+
+
+import pytest  # noqa: E402  (after the environment is set)
+
+
+@pytest.fixture
+def ctx():
+    """A private rclpy Context, shut down after the test."""
+    import rclpy
+    from rclpy.context import Context
+    c = Context()
+    rclpy.init(context=c)
+    yield c
+    rclpy.try_shutdown(context=c)

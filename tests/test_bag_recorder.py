@@ -5,7 +5,6 @@ import numpy as np
 import pytest
 import rclpy
 import yaml
-from rclpy.context import Context
 from rclpy.exceptions import InvalidParameterValueException
 from rclpy.parameter import Parameter
 
@@ -19,14 +18,6 @@ from fivebar_msgs_py.node_tools import ParameterRefused, make_executor, spin_unt
 
 SHORT = {"name": "short", "waypoints": [[0.0, 0.15], [0.0, 0.035], [0.0, 0.15]], "segment_duration_s": 0.4,
          "controller": "multi", "hold_s": 0.05}
-
-
-@pytest.fixture
-def ctx():
-    c = Context()
-    rclpy.init(context=c)
-    yield c
-    rclpy.try_shutdown(context=c)
 
 
 def _spin(ex, c, done, timeout):

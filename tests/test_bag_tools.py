@@ -6,7 +6,6 @@ import time
 import numpy as np
 import pytest
 import rclpy
-from rclpy.context import Context
 
 from fivebar_control.bag import cli
 from fivebar_control.bag.analyze import type2_locus
@@ -148,14 +147,6 @@ def small_bag(runs, tmp_path):
     path = tmp_path / "small.mcap"
     write_record_bag(path, sub, sc)
     return path, n
-
-
-@pytest.fixture
-def ctx():
-    c = Context()
-    rclpy.init(context=c)
-    yield c
-    rclpy.try_shutdown(context=c)
 
 
 def _topics(n_rows):
