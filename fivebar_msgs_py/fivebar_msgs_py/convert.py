@@ -92,12 +92,6 @@ def imu_msg(stamp_ns: int, linear_acceleration, angular_velocity, accel_std: flo
     return msg
 
 
-def imu_arrays(msg: Imu) -> tuple[int, np.ndarray, np.ndarray]:
-    a, w = msg.linear_acceleration, msg.angular_velocity
-    return (time_to_ns(msg.header.stamp), check_finite(np.array([a.x, a.y, a.z]), "imu.linear_acceleration"),
-            check_finite(np.array([w.x, w.y, w.z]), "imu.angular_velocity"))
-
-
 # ---- Float64MultiArray payloads ------------------------------------------------------------------
 _LAYOUTS: dict[tuple[str, ...], list] = {}
 
@@ -124,13 +118,8 @@ def command_msg(torque, state_stamp_ns: int) -> Float64MultiArray:
     return _array_msg(command_row(torque, state_stamp_ns), COMMAND_FIELDS)
 
 
-def command_arrays(msg: Float64MultiArray, *, allow_non_finite: bool = False) -> tuple[tuple[float, float], int | None]:
-    """((tau_q11, tau_q21) [N m], state_stamp_ns or None for a bare 2-value command)."""
-    return command_fields(msg.data, allow_non_finite=allow_non_finite)
-
-
 def command_fields(data, *, allow_non_finite: bool = False) -> tuple[tuple[float, float], int | None]:
-    """:func:`command_arrays` on the array's values (a typed or a serialized message's data)."""
+    """((tau_q11, tau_q21) [N m], state_stamp_ns or None for a bare 2-value command) from the array's values."""
     if len(data) not in (2, len(COMMAND_FIELDS)):
         raise MessageError(f"command: expected 2 torques (+ state stamp), got {len(data)} values")
     tau = (float(data[0]), float(data[1]))
@@ -155,13 +144,8 @@ def desired_msg(desired, stamp_ns: int) -> Float64MultiArray:
     return _array_msg(desired_row(desired, stamp_ns), DESIRED_FIELDS)
 
 
-def desired_fields(msg: Float64MultiArray) -> tuple[tuple, tuple, tuple, tuple, tuple, int, int]:
-    """(position, velocity, acceleration, path_point, path_tangent, segment_index, stamp_ns)."""
-    return desired_values(msg.data)
-
-
 def desired_values(v) -> tuple[tuple, tuple, tuple, tuple, tuple, int, int]:
-    """:func:`desired_fields` on the array's values (a typed or a serialized message's data)."""
+    """(position, velocity, acceleration, path_point, path_tangent, segment_index, stamp_ns) from the values."""
     if len(v) != len(DESIRED_FIELDS):
         raise MessageError(f"desired_motion: expected {len(DESIRED_FIELDS)} values, got {len(v)}")
     check_finite(v, "desired_motion")

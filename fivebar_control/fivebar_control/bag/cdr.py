@@ -18,6 +18,8 @@ import dataclasses
 import struct
 
 import numpy as np
+from fivebar_msgs_py import wire
+from fivebar_msgs_py.convert import MessageError
 
 _U32 = struct.Struct("<I")
 _TIME = struct.Struct("<iI")
@@ -226,29 +228,14 @@ def multi_array_values(b: bytes) -> tuple[tuple[str, ...], memoryview] | None:
 
 
 def multi_array_field(b: bytes, index: int) -> float | None:
-    """Element ``index`` of a little-endian Float64MultiArray's data, without numpy (recorder hot path)."""
-    try:
-        if b[1] != 1:
-            return None
-        p = 4
-        (ndim,) = _U32.unpack_from(b, p)
-        p += 4
-        for _ in range(ndim):
-            p += (-(p - 4)) % 4
-            (n,) = _U32.unpack_from(b, p)
-            p += 4 + n
-            p += (-(p - 4)) % 4
-            p += 8                      # size, stride
-        p += (-(p - 4)) % 4
-        p += 4                          # data_offset
-        (k,) = _U32.unpack_from(b, p)
-        p += 4
-        if index >= k:
-            return None
-        p += (-(p - 4)) % 8
-        return struct.unpack_from("<d", b, p + 8 * index)[0]
-    except (struct.error, IndexError):
+    """Element ``index`` of a little-endian Float64MultiArray's data, or None (recorder hot path)."""
+    if len(b) < 2 or b[1] != 1:
         return None
+    try:
+        values = wire.decode_array(b)
+    except MessageError:
+        return None
+    return values[index] if index < len(values) else None
 
 
 def stamp_field_index(labels: tuple[str, ...]) -> int | None:
