@@ -5,7 +5,7 @@ package_name = "fivebar_control"
 setup(
     name=package_name,
     version="0.1.0",
-    packages=[package_name, f"{package_name}.nodes", f"{package_name}.bag"],
+    packages=[package_name, f"{package_name}.nodes", f"{package_name}.bag", f"{package_name}.view"],
     package_data={package_name: ["scenarios/*.yaml"]},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{package_name}"]),
@@ -14,6 +14,8 @@ setup(
         (f"share/{package_name}/scenarios", ["fivebar_control/scenarios/paper.yaml"]),
     ],
     install_requires=["setuptools"],
+    # colcon test runs pytest on test/ for packages whose test extras name it
+    extras_require={"test": ["pytest"]},
     zip_safe=False,
     description="Trajectory, supervisor, CTC and virtual-constraint controllers, recorder, fivebar CLI",
     license="Apache-2.0",
@@ -24,5 +26,6 @@ setup(
         "ctc_controller = fivebar_control.nodes.controllers:ctc_main",
         "vc_controller = fivebar_control.nodes.controllers:vc_main",
         "recorder = fivebar_control.nodes.recorder:main",
+        "mechanism_publisher = fivebar_control.nodes.mechanism_publisher:main",
     ]},
 )

@@ -11,6 +11,8 @@ setup(
         (f"share/{package_name}", ["package.xml"]),
     ],
     install_requires=["setuptools"],
+    # colcon test runs pytest on test/ for packages whose test extras name it
+    extras_require={"test": ["pytest"]},
     zip_safe=True,
     description="Interface contract of the five-bar cell (topics, QoS, joint names, layouts, conversions)",
     license="Apache-2.0",

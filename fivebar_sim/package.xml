@@ -6,11 +6,20 @@
   <description>Five-bar (DexTAR-like) plant: closed-form kinematics, closed-chain dynamics (Pinocchio), sensors, plant node</description>
   <maintainer email="fivebar-cell@example.com">fivebar-cell developers</maintainer>
   <license>Apache-2.0</license>
-    <exec_depend>fivebar_msgs_py</exec_depend>
-    <exec_depend>rclpy</exec_depend>
-    <exec_depend>python3-numpy</exec_depend>
-    <exec_depend>python3-yaml</exec_depend>
+
+  <!-- every import is declared (test/test_fivebar_sim_package.py); pip-only ones: ros2_ws/README.md -->
+  <exec_depend>fivebar_msgs_py</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>pinocchio</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+
   <test_depend>python3-pytest</test_depend>
+
   <export>
     <build_type>ament_python</build_type>
   </export>

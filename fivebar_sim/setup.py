@@ -13,6 +13,8 @@ setup(
         (f"share/{package_name}/config", ["fivebar_sim/config/dextar_nominal.yaml"]),
     ],
     install_requires=["setuptools"],
+    # colcon test runs pytest on test/ for packages whose test extras name it
+    extras_require={"test": ["pytest"]},
     zip_safe=False,
     description="Five-bar plant: kinematics, closed-chain dynamics (Pinocchio), sensors, plant node",
     license="Apache-2.0",
