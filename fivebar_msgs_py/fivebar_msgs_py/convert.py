@@ -13,7 +13,13 @@ from .layout import COMMAND_FIELDS, array_stamp, DESIRED_FIELDS, IMU_FRAME, JOIN
 
 
 class MessageError(ValueError):
-    """A message that breaks the cell's contract (size, names, non-finite values)."""
+    """A message that breaks the cell's contract. ``reason`` classes it for the refusal counters of
+    :class:`.node_tools.InputGuard`: 'undecodable' (bytes that are not the type's CDR), 'size',
+    'names', 'non_finite', 'stamp'."""
+
+    def __init__(self, text: str, reason: str = "undecodable"):
+        super().__init__(text)
+        self.reason = reason
 
 
 def time_to_ns(stamp: Time) -> int:
@@ -28,7 +34,7 @@ def ns_to_time(ns: int) -> Time:
 def check_finite(values, what: str):
     """``values`` unchanged, or MessageError naming ``what`` if one is not finite."""
     if not all(map(math.isfinite, values)):
-        raise MessageError(f"{what}: non-finite value in {list(values)}")
+        raise MessageError(f"{what}: non-finite value in {list(values)}", "non_finite")
     return values
 
 
@@ -53,7 +59,7 @@ def joint_state_arrays(msg: JointState) -> tuple[int, np.ndarray, np.ndarray, np
     names = list(msg.name)
     if names != list(JOINT_NAMES):
         if sorted(names) != sorted(JOINT_NAMES):
-            raise MessageError(f"joint_states: joints {names} are not the cell's {list(JOINT_NAMES)}")
+            raise MessageError(f"joint_states: joints {names} are not the cell's {list(JOINT_NAMES)}", "names")
         order = [names.index(n) for n in JOINT_NAMES]
     else:
         order = None
@@ -61,7 +67,7 @@ def joint_state_arrays(msg: JointState) -> tuple[int, np.ndarray, np.ndarray, np
     for field in ("position", "velocity", "effort"):
         values = getattr(msg, field)
         if len(values) != len(JOINT_NAMES):
-            raise MessageError(f"joint_states.{field}: {len(values)} values for {len(JOINT_NAMES)} joints")
+            raise MessageError(f"joint_states.{field}: {len(values)} values for {len(JOINT_NAMES)} joints", "size")
         check_finite(values, f"joint_states.{field}")
         values = np.array(values, dtype=float)
         out.append(values if order is None else values[order])
@@ -121,15 +127,15 @@ def command_msg(torque, state_stamp_ns: int) -> Float64MultiArray:
 def command_fields(data, *, allow_non_finite: bool = False) -> tuple[tuple[float, float], int | None]:
     """((tau_q11, tau_q21) [N m], state_stamp_ns or None for a bare 2-value command) from the array's values."""
     if len(data) not in (2, len(COMMAND_FIELDS)):
-        raise MessageError(f"command: expected 2 torques (+ state stamp), got {len(data)} values")
+        raise MessageError(f"command: expected 2 torques (+ state stamp), got {len(data)} values", "size")
     tau = (float(data[0]), float(data[1]))
     if not allow_non_finite and not (math.isfinite(tau[0]) and math.isfinite(tau[1])):
-        raise MessageError(f"command: non-finite torque {list(tau)}")
+        raise MessageError(f"command: non-finite torque {list(tau)}", "non_finite")
     if len(data) == 2:
         return tau, None
     stamp = data[2]
     if not math.isfinite(stamp) or stamp < 0 or stamp != int(stamp):
-        raise MessageError(f"command: state_stamp_ns must be a non-negative integer, got {stamp!r}")
+        raise MessageError(f"command: state_stamp_ns must be a non-negative integer, got {stamp!r}", "stamp")
     return tau, int(stamp)
 
 
@@ -147,7 +153,7 @@ def desired_msg(desired, stamp_ns: int) -> Float64MultiArray:
 def desired_values(v) -> tuple[tuple, tuple, tuple, tuple, tuple, int, int]:
     """(position, velocity, acceleration, path_point, path_tangent, segment_index, stamp_ns) from the values."""
     if len(v) != len(DESIRED_FIELDS):
-        raise MessageError(f"desired_motion: expected {len(DESIRED_FIELDS)} values, got {len(v)}")
+        raise MessageError(f"desired_motion: expected {len(DESIRED_FIELDS)} values, got {len(v)}", "size")
     check_finite(v, "desired_motion")
     return ((v[0], v[1]), (v[2], v[3]), (v[4], v[5]), (v[6], v[7]), (v[8], v[9]), int(v[10]), int(v[11]))
 

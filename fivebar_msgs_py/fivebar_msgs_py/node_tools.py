@@ -1,5 +1,6 @@
 """Wiring shared by every node of the cell (plant and controllers alike): validated parameters with
-descriptors, the executor choice and a spin loop that ends cleanly on SIGINT/SIGTERM.
+descriptors, guarded subscriptions (:class:`InputGuard`), the executor choice and a spin loop that ends
+cleanly on SIGINT/SIGTERM (:class:`StopRequest`).
 
 rclpy 7.1.6's EventsExecutor hangs in ``spin()`` (measured here, docs/measured-here); a loop of
 ``spin_once(timeout_sec=...)`` works and exits on signals, so that is the only way nodes are spun.
@@ -8,15 +9,23 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import signal
 import sys
+import threading
+import time
 from typing import Any, Callable, Iterable, Sequence
 
 import rclpy
 import yaml
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from rclpy.subscription import Subscription
+
+from . import layout, qos
 
 EXECUTORS = ("events", "single")
 
@@ -115,6 +124,119 @@ def declare_parameters(node: Node, specs: Sequence[ParameterSpec],
     return values
 
 
+def refusal_reason(exc: Exception) -> str:
+    """Class of a refused input: the MessageError's reason ('undecodable', 'size', 'non_finite', 'names',
+    'stamp', ...), 'undecodable' for bytes rclpy cannot deserialize, else the exception's class name
+    (e.g. 'ModelEvaluationError' for a state the model cannot evaluate)."""
+    reason = getattr(exc, "reason", None)
+    if isinstance(reason, str):
+        return reason
+    if type(exc).__name__ == "RMWError":  # rclpy.serialization.deserialize_message on bad bytes
+        return "undecodable"
+    return type(exc).__name__
+
+
+class InputGuard:
+    """The one way a node of the cell subscribes: every sample arrives serialized and is handled inside
+    a guard. Whatever the handler cannot use (undecodable bytes, wrong sizes, non-finite values, a state
+    the model cannot evaluate: any exception it raises) is refused, counted per (topic, reason), logged at
+    most once per ``log_period_s`` per topic and reason, and reported on ``diagnostics``; the node goes
+    on. The exception stops the handler before it publishes, so a refused sample never produces an
+    output. Handling a refusal costs a dictionary update, so a flood of bad samples cannot stall a loop.
+    """
+
+    def __init__(self, node: Node, report_period_s: float = 1.0, log_period_s: float = 1.0):
+        self.node = node
+        self.refusals: dict[tuple[str, str], int] = {}
+        self.last_refusal = ""
+        self.log_period_s = log_period_s
+        self._logged_at: dict[tuple[str, str], float] = {}
+        self._reported = 0
+        self._pub = node.create_publisher(DiagnosticArray, layout.DIAGNOSTICS, qos.STREAM)
+        node.create_timer(report_period_s, self.report)
+
+    @property
+    def refused(self) -> int:
+        """Samples refused so far, all topics and reasons."""
+        return sum(self.refusals.values())
+
+    def subscribe(self, msg_type, topic: str, handle: Callable[[bytes], None], qos_profile) -> Subscription:
+        """A raw subscription whose callback runs ``handle(cdr_bytes)`` under the guard."""
+        def callback(data: bytes) -> None:
+            try:
+                handle(data)
+            except Exception as exc:  # noqa: BLE001 - any input must not kill the node: refuse and count it
+                self.refuse(topic, exc)
+        return self.node.create_subscription(msg_type, topic, callback, qos_profile, raw=True)
+
+    def refuse(self, topic: str, exc: Exception) -> None:
+        """Count one refused sample of ``topic``; log it unless that (topic, reason) was logged lately."""
+        key = (topic, refusal_reason(exc))
+        self.refusals[key] = self.refusals.get(key, 0) + 1
+        self.last_refusal = f"{topic}: {exc}"
+        now = time.monotonic()
+        if now - self._logged_at.get(key, -math.inf) >= self.log_period_s:
+            self._logged_at[key] = now
+            text = f"{topic} sample refused ({key[1]}, {self.refusals[key]} so far): {exc}"
+            # an exception that is no input check (AttributeError, TypeError, ...) may be a bug: say so louder
+            if isinstance(exc, (ValueError, ArithmeticError)) or key[1] == "undecodable":
+                self.node.get_logger().warning(text)
+            else:
+                self.node.get_logger().error(text)
+
+    def status(self) -> DiagnosticStatus:
+        """'<node> inputs': OK, or WARN with the refusal counts as ``refused/<topic>/<reason>`` values."""
+        total = self.refused
+        status = DiagnosticStatus(name=f"{self.node.get_name()} inputs", hardware_id="fivebar")
+        status.level = DiagnosticStatus.WARN if total else DiagnosticStatus.OK
+        status.message = f"{total} samples refused" if total else "no sample refused"
+        status.values = [KeyValue(key=f"refused/{t}/{r}", value=str(n)) for (t, r), n in self.refusals.items()]
+        if total:
+            status.values.append(KeyValue(key="last_refusal", value=self.last_refusal[:500]))
+        return status
+
+    def report(self) -> None:
+        """Publish the counts on ``diagnostics`` when they changed since the last report."""
+        total = self.refused
+        if total != self._reported and self.node.context.ok():
+            self._reported = total
+            self._pub.publish(DiagnosticArray(status=[self.status()]))
+
+
+class StopRequest:
+    """While active, SIGINT and SIGTERM only record that a stop was asked for (any number of times):
+    the spin loop ends at its next turn and the nodes are destroyed in the normal flow, so no
+    KeyboardInterrupt can abort a callback inside the executor or a bag's finish. Restores the
+    previous handlers on exit. Only the main thread can own signal handlers; elsewhere it is inert."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        self.signals: list[int] = []
+        self._previous: dict[int, Any] = {}
+
+    @property
+    def requested(self) -> bool:
+        return bool(self.signals)
+
+    def __enter__(self) -> "StopRequest":
+        if threading.current_thread() is threading.main_thread():
+            for s in self.SIGNALS:
+                self._previous[s] = signal.signal(s, self._on_signal)
+        return self
+
+    def _on_signal(self, signum, frame) -> None:
+        self.signals.append(signum)
+
+    def __exit__(self, *exc) -> None:
+        for s, handler in self._previous.items():
+            signal.signal(s, handler)
+        self._previous.clear()
+
+    def describe(self) -> str:
+        return ", ".join(signal.Signals(s).name for s in self.signals)
+
+
 def make_executor(kind: str = "events", context=None):
     """EventsExecutor (fast; spin only with spin_once(timeout)) or SingleThreadedExecutor."""
     if kind == "events":
@@ -132,24 +254,27 @@ def spin_until(executor, context, done: Callable[[], bool] = lambda: False, time
 
 
 def run_nodes(factories: Iterable[Callable[[], Node]], args: list[str] | None = None,
-              executor: str = "events") -> int:
-    """Console-script main: init, build the nodes, spin until shutdown, clean up. Returns an exit code."""
-    rclpy.init(args=args)
-    context = rclpy.get_default_context()
-    nodes = []
-    try:
-        nodes = [f() for f in factories]
-        ex = make_executor(executor, context)
-        for n in nodes:
-            ex.add_node(n)
-        spin_until(ex, context)
-        return 0
-    except ParameterRefused as exc:
-        print(exc, file=sys.stderr)
-        return 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        return 0
-    finally:
-        for n in nodes:
-            n.destroy_node()
-        rclpy.try_shutdown()
+              executor: str = "events", until: Callable[[list[Node]], bool] | None = None) -> int:
+    """Console-script main: init, build the nodes, spin until SIGINT/SIGTERM (once or twice, to the
+    process or its group) or ``until(nodes)``, destroy the nodes, shut down. Returns an exit code:
+    0 after a signal or ``until``, 2 for a refused parameter."""
+    with StopRequest() as stop:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        context = rclpy.get_default_context()
+        nodes = []
+        try:
+            nodes = [f() for f in factories]
+            ex = make_executor(executor, context)
+            for n in nodes:
+                ex.add_node(n)
+            spin_until(ex, context, lambda: stop.requested or (until is not None and until(nodes)))
+            return 0
+        except ParameterRefused as exc:
+            print(exc, file=sys.stderr)
+            return 2
+        except ExternalShutdownException:
+            return 0
+        finally:
+            for n in nodes:
+                n.destroy_node()
+            rclpy.try_shutdown()

@@ -19,7 +19,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from fivebar_msgs_py import layout, qos, wire
 from fivebar_msgs_py.layout import array_stamp
 from fivebar_msgs_py.convert import MessageError, command_fields, imu_msg, ns_to_time
-from fivebar_msgs_py.node_tools import (ParameterRefused, ParameterSpec, declare_parameters, run_nodes,
+from fivebar_msgs_py.node_tools import (InputGuard, ParameterRefused, ParameterSpec, declare_parameters, run_nodes,
                                         yaml_mapping_problem)
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
@@ -96,7 +96,8 @@ class PlantNode(Node):
         self.pub_imu = self.create_publisher(Imu, layout.IMU, qos.STREAM)
         self.pub_clock = self.create_publisher(Clock, layout.CLOCK, qos.CLOCK) if self.mode == "lockstep" else None
         self.pub_diag = self.create_publisher(DiagnosticArray, layout.DIAGNOSTICS, qos.STREAM)
-        self.create_subscription(Float64MultiArray, layout.COMMAND, self._on_command, qos.STREAM, raw=True)
+        self.inputs = InputGuard(self)
+        self.inputs.subscribe(Float64MultiArray, layout.COMMAND, self._on_command, qos.STREAM)
         self._start_timer = self.create_timer(0.01, self._try_start)
         self._wait_timer = None
         self._tick_timer = None

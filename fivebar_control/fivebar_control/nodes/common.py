@@ -5,8 +5,7 @@ import functools
 import os
 
 from fivebar_msgs_py import layout, qos, wire
-from fivebar_msgs_py.convert import MessageError
-from fivebar_msgs_py.node_tools import ParameterRefused, ParameterSpec
+from fivebar_msgs_py.node_tools import InputGuard, ParameterRefused, ParameterSpec
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 
@@ -75,19 +74,16 @@ class StampJoin:
 
 class SampleJoinNode(Node):
     """A node that acts once per state sample, when joint_states and its other inputs of the same stamp
-    have all arrived. Subclasses call ``offer(stamp, key, value)`` from their other callbacks and
-    implement ``on_sample(stamp, parts)``; malformed inputs are refused, counted and logged.
-    The per-period topics are taken and sent serialized (:mod:`fivebar_msgs_py.wire`)."""
+    have all arrived. Subclasses subscribe through ``self.inputs`` (:class:`InputGuard`), call
+    ``offer(stamp, key, value)`` from their handlers and implement ``on_sample(stamp, parts)``; a sample
+    that cannot be decoded or evaluated is refused, counted per reason, reported on `diagnostics` and
+    produces no output. The per-period topics are taken and sent serialized (:mod:`fivebar_msgs_py.wire`)."""
 
     def __init__(self, name: str, keys: tuple[str, ...], **kwargs):
         super().__init__(name, **kwargs)
         self.join = StampJoin(keys)
-        self.rejected = 0
-        self.create_subscription(JointState, layout.JOINT_STATES, self._on_state, qos.STREAM, raw=True)
-
-    def refuse(self, what: str, exc: Exception) -> None:
-        self.rejected += 1
-        self.get_logger().warning(f"{what} refused: {exc}", throttle_duration_sec=1.0)
+        self.inputs = InputGuard(self)
+        self.inputs.subscribe(JointState, layout.JOINT_STATES, self._on_state, qos.STREAM)
 
     def offer(self, stamp: int, key: str, value) -> None:
         parts = self.join.add(stamp, key, value)
@@ -98,8 +94,5 @@ class SampleJoinNode(Node):
         raise NotImplementedError
 
     def _on_state(self, data: bytes) -> None:
-        try:
-            stamp, position, velocity, _ = wire.decode_joint_state(data)
-        except MessageError as exc:
-            return self.refuse("joint_states", exc)
+        stamp, position, velocity, _ = wire.decode_joint_state(data)
         self.offer(stamp, "state", (position, velocity))

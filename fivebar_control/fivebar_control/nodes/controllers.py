@@ -8,7 +8,7 @@ The CTC candidate can be non-finite exactly on the Type 2 locus; the supervisor 
 from __future__ import annotations
 
 from fivebar_msgs_py import layout, qos, wire
-from fivebar_msgs_py.convert import MessageError, desired_values
+from fivebar_msgs_py.convert import desired_values
 from fivebar_msgs_py.node_tools import declare_parameters, run_nodes
 from std_msgs.msg import Float64MultiArray
 
@@ -34,13 +34,10 @@ class CandidateNode(SampleJoinNode):
         self.model = ControlModel(scenario.model_params)
         self.law = self.make_law(self.model, scenario.gains)
         self.pub = self.create_publisher(Float64MultiArray, self.topic, qos.STREAM)
-        self.create_subscription(Float64MultiArray, layout.DESIRED_MOTION, self._on_desired, qos.STREAM, raw=True)
+        self.inputs.subscribe(Float64MultiArray, layout.DESIRED_MOTION, self._on_desired, qos.STREAM)
 
     def _on_desired(self, data: bytes) -> None:
-        try:
-            pos, vel, acc, point, tangent, segment, stamp = desired_values(wire.decode_array(data))
-        except MessageError as exc:
-            return self.refuse("desired_motion", exc)
+        pos, vel, acc, point, tangent, segment, stamp = desired_values(wire.decode_array(data))
         self.offer(stamp, "desired", DesiredMotion(pos, vel, acc, point, tangent, segment))
 
     def on_sample(self, stamp: int, parts: dict) -> None:

@@ -30,19 +30,16 @@ class SupervisorNode(SampleJoinNode):
         self.no_finite = 0
         self.pub_command = self.create_publisher(Float64MultiArray, layout.COMMAND, qos.STREAM)
         self.pub_status = self.create_publisher(Float64MultiArray, layout.SUPERVISOR_STATUS, qos.STREAM)
-        self.create_subscription(Float64MultiArray, layout.CTC_COMMAND, lambda m: self._on_candidate("ctc", m),
-                                 qos.STREAM, raw=True)
+        self.inputs.subscribe(Float64MultiArray, layout.CTC_COMMAND, lambda m: self._on_candidate("ctc", m),
+                              qos.STREAM)
         if not self.ctc_only:
-            self.create_subscription(Float64MultiArray, layout.VC_COMMAND, lambda m: self._on_candidate("vc", m),
-                                     qos.STREAM, raw=True)
+            self.inputs.subscribe(Float64MultiArray, layout.VC_COMMAND, lambda m: self._on_candidate("vc", m),
+                                  qos.STREAM)
 
     def _on_candidate(self, key: str, data: bytes) -> None:
-        try:
-            torque, stamp = command_fields(wire.decode_array(data), allow_non_finite=True)
-            if stamp is None:
-                raise MessageError("a candidate must carry the stamp of its state sample")
-        except MessageError as exc:
-            return self.refuse(f"{key} candidate", exc)
+        torque, stamp = command_fields(wire.decode_array(data), allow_non_finite=True)
+        if stamp is None:
+            raise MessageError("a candidate must carry the stamp of its state sample", reason="stamp")
         self.offer(stamp, key, torque)
 
     def on_sample(self, stamp: int, parts: dict) -> None:

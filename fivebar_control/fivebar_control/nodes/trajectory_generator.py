@@ -14,12 +14,13 @@ import math
 import numpy as np
 
 from fivebar_msgs_py import layout, qos, wire
-from fivebar_msgs_py.convert import MessageError, planned_path_msg
-from fivebar_msgs_py.node_tools import ParameterRefused, ParameterSpec, declare_parameters, run_nodes
+from fivebar_msgs_py.convert import planned_path_msg
+from fivebar_msgs_py.node_tools import InputGuard, ParameterRefused, ParameterSpec, declare_parameters, run_nodes
 from geometry_msgs.msg import PointStamped, PoseArray
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
@@ -66,12 +67,12 @@ class TrajectoryGeneratorNode(Node):
         self.origin_ns = None
         self.last_stamp_ns = None
         self.last_position = None
-        self.rejected_samples = 0
         self.refused_goals = 0
         self.pub_desired = self.create_publisher(Float64MultiArray, layout.DESIRED_MOTION, qos.STREAM)
         self.pub_path = self.create_publisher(PoseArray, layout.PLANNED_PATH, qos.LATCHED)
-        self.create_subscription(JointState, layout.JOINT_STATES, self._on_state, qos.STREAM, raw=True)
-        self.create_subscription(PointStamped, layout.GOAL, self._on_goal, qos.STREAM)
+        self.inputs = InputGuard(self)
+        self.inputs.subscribe(JointState, layout.JOINT_STATES, self._on_state, qos.STREAM)
+        self.inputs.subscribe(PointStamped, layout.GOAL, self._on_goal, qos.STREAM)
         self._publish_plan(0)
 
     def _publish_plan(self, stamp_ns: int) -> None:
@@ -81,19 +82,15 @@ class TrajectoryGeneratorNode(Node):
         return (stamp_ns - self.origin_ns) * 1e-9
 
     def _on_state(self, data: bytes) -> None:
-        try:
-            stamp, position, _, _ = wire.decode_joint_state(data)
-        except MessageError as exc:
-            self.rejected_samples += 1
-            self.get_logger().warning(f"joint_states refused: {exc}", throttle_duration_sec=1.0)
-            return
+        stamp, position, _, _ = wire.decode_joint_state(data)
         if self.origin_ns is None:
             self.origin_ns = stamp
         self.last_stamp_ns = stamp
         self.last_position = position
         self.pub_desired.publish(wire.encode_desired(self.planner.sample(self.plan_time_s(stamp)), stamp))
 
-    def _on_goal(self, msg: PointStamped) -> None:
+    def _on_goal(self, data: bytes) -> None:
+        msg = deserialize_message(data, PointStamped)
         goal = (msg.point.x, msg.point.y)
         try:
             if not all(math.isfinite(v) for v in goal):
