@@ -35,7 +35,7 @@ def platform_state(x, y, xd=0.0, yd=0.0):
     """Exact PlatformState of the working-mode configuration at (x, y) moving at (xd, yd)."""
     q11, q21 = KIN.inverse_kinematics(x, y)
     q12, q22, _ = KIN.passive_angles(q11, q21, x, y)
-    A, B = KIN.matrices(x, y, q11, q21)
+    A, B = KIN.constraint_matrices(x, y, q11, q21)
     qd = -np.linalg.solve(B, A @ np.array([xd, yd]))
     return PlatformState(q11, q21, q12, q22, float(qd[0]), float(qd[1]), x, y, xd, yd)
 
@@ -136,7 +136,7 @@ def test_vc_output_follows_eq35_from_the_type2_locus(kp, kd):
         tau = vc.torque(s, model.terms(s), d)
         if yd0 is None:
             yd0 = vc.output_rate
-            r0 = inverse_condition_number(KIN.matrices(s.x, s.y, s.q11, s.q21)[0])
+            r0 = inverse_condition_number(*KIN.constraint_matrices(s.x, s.y, s.q11, s.q21)[0].ravel())
         times.append(joints.stamp_s)
         ys.append(vc.output)
         plant.step(tau)
@@ -184,7 +184,7 @@ VC_PATHS = [((0.0, 0.15), (0.0, -1.0)), ((0.025, 0.125), (0.0, -1.0)), ((-0.025,
 
 
 def general_inputs(s: PlatformState):
-    A, B = KIN.matrices(s.x, s.y, s.q11, s.q21)
+    A, B = KIN.constraint_matrices(s.x, s.y, s.q11, s.q21)
     bias = KIN.constraint_bias(s.x, s.y, s.xd, s.yd, s.q11, s.q21, s.qd11, s.qd21)
     return dict(A=A, B=B, bias=bias, M_a=np.diag(ZZ), c_a=np.array(PARAMS.friction_torque(s.qd11, s.qd21)),
                 M_r=MASS * np.eye(2), c_r=np.zeros(2), x=np.array([s.x, s.y]), xd=np.array([s.xd, s.yd]))

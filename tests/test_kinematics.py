@@ -124,7 +124,7 @@ def test_A_and_B_are_the_jacobians_of_the_loop_closure():
     for k in rng.choice(len(pts), 20, replace=False):
         x = np.array(pts[k])
         q = np.array(KIN.inverse_kinematics(*x))
-        A, B = KIN.matrices(x[0], x[1], q[0], q[1])
+        A, B = KIN.constraint_matrices(x[0], x[1], q[0], q[1])
         A_fd = np.column_stack([(phi(KIN, x + h * e, q) - phi(KIN, x - h * e, q)) / (2 * h) for e in np.eye(2)])
         B_fd = np.column_stack([(phi(KIN, x, q + h * e) - phi(KIN, x, q - h * e)) / (2 * h) for e in np.eye(2)])
         assert np.max(np.abs(A - A_fd)) < 1e-8 * L          # entries of A are O(l) [m]
@@ -134,7 +134,7 @@ def test_A_and_B_are_the_jacobians_of_the_loop_closure():
         q12, q22, _ = KIN.passive_angles(q[0], q[1], *x)
         assert B[0, 0] == pytest.approx(-L * L * math.sin(q12), abs=1e-15)
         assert B[1, 1] == pytest.approx(-L * L * math.sin(q22), abs=1e-15)
-        assert type1_measure(B, L) == pytest.approx(min(abs(math.sin(q12)), abs(math.sin(q22))), abs=1e-12)
+        assert type1_measure(B[0, 0], B[1, 1], L) == pytest.approx(min(abs(math.sin(q12)), abs(math.sin(q22))), abs=1e-12)
 
 
 def test_constraint_bias_is_the_time_derivative_term_of_eq1():
@@ -149,13 +149,13 @@ def test_constraint_bias_is_the_time_derivative_term_of_eq1():
 
     def g(t):
         x, xd, _, q, qd, _ = motion(t)
-        A, B = KIN.matrices(x[0], x[1], q[0], q[1])
+        A, B = KIN.constraint_matrices(x[0], x[1], q[0], q[1])
         return A @ xd + B @ qd
 
     h = 1e-5
     for t in (0.0, 0.01, 0.03):
         x, xd, xdd, q, qd, qdd = motion(t)
-        A, B = KIN.matrices(x[0], x[1], q[0], q[1])
+        A, B = KIN.constraint_matrices(x[0], x[1], q[0], q[1])
         dg = (g(t + h) - g(t - h)) / (2 * h)
         bias = KIN.constraint_bias(x[0], x[1], xd[0], xd[1], q[0], q[1], qd[0], qd[1])
         expected = dg - A @ xdd - B @ qdd
@@ -185,8 +185,8 @@ def test_on_type2_locus_A_is_singular_and_ts_is_normal_to_the_distal_links(x):
     e1x, e1y, e2x, e2y = KIN.elbows(q11, q21)
     # aligned distal links: the elbows are 2 l apart
     assert math.hypot(e2x - e1x, e2y - e1y) == pytest.approx(2 * L, abs=1e-12)
-    A, B = KIN.matrices(x, y, q11, q21)
-    assert inverse_condition_number(A) < 1e-12
+    A, B = KIN.constraint_matrices(x, y, q11, q21)
+    assert inverse_condition_number(*A.ravel()) < 1e-12
     t_s = smallest_singular_direction(A)
     assert np.linalg.norm(t_s) == pytest.approx(1.0, abs=1e-15)
     assert np.linalg.norm(A @ t_s) < 1e-12 * np.linalg.norm(A)
@@ -197,7 +197,7 @@ def test_on_type2_locus_A_is_singular_and_ts_is_normal_to_the_distal_links(x):
     assert abs(abs(A[0] @ np.array([math.cos(beta), math.sin(beta)])) - L) < 1e-12
     assert abs(abs(A[1] @ np.array([math.cos(beta), math.sin(beta)])) - L) < 1e-12
     # B stays regular (Type 2 is not Type 1)
-    assert type1_measure(B, L) > 0.5
+    assert type1_measure(B[0, 0], B[1, 1], L) > 0.5
 
 
 def test_inverse_condition_grows_away_from_the_locus():
@@ -205,7 +205,7 @@ def test_inverse_condition_grows_away_from_the_locus():
     values = []
     for dy in (0.0, 1e-4, 1e-3, 1e-2):
         q11, q21 = KIN.inverse_kinematics(0.0, y_star + dy)
-        values.append(inverse_condition_number(KIN.matrices(0.0, y_star + dy, q11, q21)[0]))
+        values.append(inverse_condition_number(*KIN.constraint_matrices(0.0, y_star + dy, q11, q21)[0].ravel()))
     assert values == sorted(values) and values[0] < 1e-12 < values[1]
 
 
@@ -216,12 +216,12 @@ def test_closed_form_svd_measures_match_numpy():
     mats += [np.diag([2.0, 1.0]), np.diag([1.0, 3.0]), np.eye(2), np.array([[0.0, 1.0], [1.0, 0.0]])]
     for A in mats:
         _, s, vt = np.linalg.svd(A)
-        assert inverse_condition_number(A) == pytest.approx(s[-1] / s[0], rel=1e-9, abs=1e-15)
+        assert inverse_condition_number(*A.ravel()) == pytest.approx(s[-1] / s[0], rel=1e-9, abs=1e-15)
         if s[0] - s[-1] > 1e-6 * s[0]:   # the direction is defined only when the singular values differ
             t = smallest_singular_direction(A)
             assert abs(abs(t @ vt[-1]) - 1.0) < 1e-9
             assert np.linalg.norm(A @ t) == pytest.approx(s[-1], rel=1e-9, abs=1e-15)
-    assert inverse_condition_number(np.zeros((2, 2))) == 0.0
+    assert inverse_condition_number(0.0, 0.0, 0.0, 0.0) == 0.0
 
 
 def test_smallest_singular_direction_sign_follows_previous():
@@ -240,7 +240,7 @@ def test_smallest_singular_direction_sign_follows_previous():
     prev = None
     for y in np.linspace(y_star + 0.02, y_star - 0.02, 81):
         q11, q21 = KIN.inverse_kinematics(0.0, y)
-        t = smallest_singular_direction(KIN.matrices(0.0, y, q11, q21)[0], prev)
+        t = smallest_singular_direction(KIN.constraint_matrices(0.0, y, q11, q21)[0], prev)
         if prev is not None:
             assert t @ prev > 0.99
         prev = t
@@ -266,8 +266,8 @@ def test_type1_measure_vanishes_when_a_leg_is_stretched():
         r = 2 * L * frac
         x, y = bx + r * math.cos(1.2), r * math.sin(1.2)   # leg 1 almost stretched
         q11, q21 = KIN.inverse_kinematics(x, y)
-        _, B = KIN.matrices(x, y, q11, q21)
-        m = type1_measure(B, L)
+        _, B = KIN.constraint_matrices(x, y, q11, q21)
+        m = type1_measure(B[0, 0], B[1, 1], L)
         # |sin q12| = 2 sin(q12/2) cos(q12/2) with cos(q12/2) = r / 2l
         assert m == pytest.approx(2 * frac * math.sqrt(1 - frac ** 2), rel=1e-6)
         assert m < prev

@@ -3,7 +3,8 @@
     xdd_c = xdd_d + Kd (xd_d - xd) + Kp (x_d - x)
     qdd   = J_inv xdd_c + b = -B^-1 (A xdd_c + Adot xd + Bdot qd)          (eq. 23)
     tau   = ZZ qdd + f - B^T A^-T m xdd_c                                 (eqs. 6, 37-38)
-A^-T is unbounded on the Type 2 locus: that is the degeneracy the multi-controller avoids.
+A^-T is unbounded on the Type 2 locus: that is the degeneracy the multi-controller avoids. There the
+candidate is (nan, nan): the supervisor gives it no weight, and `supervisor.blend` refuses it if needed.
 """
 from __future__ import annotations
 
@@ -28,7 +29,8 @@ class ComputedTorqueController:
         self.kp, self.kd = check_gains(kp, kd, "ctc")
 
     def torque(self, s: PlatformState, t: ModelTerms, d: DesiredMotion) -> tuple[float, float]:
-        """Torque candidate [N m]; non-finite exactly on the Type 2 locus (det A = 0)."""
+        """Torque candidate [N m]; (nan, nan) where A^-T m xdd_c is not representable (det A = 0 on the
+        Type 2 locus, or overflow next to it). The model terms are evaluable (ControlModel.terms)."""
         p, v, a = d.position, d.velocity, d.acceleration
         ax = a[0] + self.kd * (v[0] - s.xd) + self.kp * (p[0] - s.x)
         ay = a[1] + self.kd * (v[1] - s.yd) + self.kp * (p[1] - s.y)
@@ -41,4 +43,7 @@ class ComputedTorqueController:
         fx, fy = m.m * ax, m.m * ay
         lam1 = (t.a22 * fx - t.a21 * fy) / det   # A^T lambda = m xdd_c
         lam2 = (-t.a12 * fx + t.a11 * fy) / det
-        return (m.ZZ1 * qdd1 + t.f1 - t.b1 * lam1, m.ZZ2 * qdd2 + t.f2 - t.b2 * lam2)
+        tau1, tau2 = m.ZZ1 * qdd1 + t.f1 - t.b1 * lam1, m.ZZ2 * qdd2 + t.f2 - t.b2 * lam2
+        if not (math.isfinite(tau1) and math.isfinite(tau2)):
+            return math.nan, math.nan
+        return tau1, tau2

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from fivebar_sim.kinematics import FiveBarKinematics
+from fivebar_sim.kinematics import FiveBarKinematics, inverse_condition_number
 from fivebar_sim.parameters import FiveBarParameters
 
 #: |sin q13| beyond which the assembly mode is counted as changed (hysteresis against sensor noise).
@@ -23,7 +23,7 @@ FINAL_ERROR_LIMIT_M = 1e-3
 @dataclasses.dataclass
 class RunRecord:
     time_s: np.ndarray               # (N,)
-    joint_position: np.ndarray       # (N, 5) JOINT_ORDER [rad]
+    joint_position: np.ndarray       # (N, 5) layout.JOINT_NAMES order [rad]
     joint_velocity: np.ndarray       # (N, 5) [rad/s]
     applied_torque: np.ndarray       # (N, 2) torque applied during the period ending at t_k [N m]
     command: np.ndarray              # (N, 2) torque commanded from the sample at t_k [N m]
@@ -38,29 +38,19 @@ class RunRecord:
 
 
 def platform_positions(kin: FiveBarKinematics, joint_position: np.ndarray) -> np.ndarray:
-    """Platform (x, y) from both serial chains, averaged (vectorised form of ControlModel.state)."""
+    """Platform (x, y) per sample [m] from both serial chains, averaged (as ControlModel.state): (N, 2)."""
     q11, q21, q12, q22 = (joint_position[:, i] for i in range(4))
-    l, b1, b2 = kin.l, kin.base[0][0], kin.base[1][0]
-    x1 = b1 + l * np.cos(q11) + l * np.cos(q11 + q12)
-    y1 = l * np.sin(q11) + l * np.sin(q11 + q12)
-    x2 = b2 + l * np.cos(q21) + l * np.cos(q21 + q22)
-    y2 = l * np.sin(q21) + l * np.sin(q21 + q22)
-    return np.column_stack([0.5 * (x1 + x2), 0.5 * (y1 + y2)])
+    x, y, _, _, _ = kin.platform_from_chains(q11, q12, q21, q22)
+    return np.column_stack([x, y])
 
 
 def inverse_condition_numbers(kin: FiveBarKinematics, joint_position: np.ndarray) -> np.ndarray:
-    """1/cond(A) per sample, A = [(x - A12)^T; (x - A22)^T]."""
-    x = platform_positions(kin, joint_position)
-    q11, q21 = joint_position[:, 0], joint_position[:, 1]
-    l, b1, b2 = kin.l, kin.base[0][0], kin.base[1][0]
-    a = x[:, 0] - b1 - l * np.cos(q11)
-    b = x[:, 1] - l * np.sin(q11)
-    c = x[:, 0] - b2 - l * np.cos(q21)
-    d = x[:, 1] - l * np.sin(q21)
-    s = a * a + b * b + c * c + d * d
-    det = a * d - b * c
-    smax2 = 0.5 * (s + np.sqrt(np.maximum(s * s - 4.0 * det * det, 0.0)))
-    return np.abs(det) / smax2
+    """1/cond(A) per sample of a run (N,): eq. 1's A at the encoders' platform position, vectorised
+    (the same functions as the controllers' ControlModel.terms and Supervisor.assess)."""
+    q11, q21, q12, q22 = (joint_position[:, i] for i in range(4))
+    x, y, _, _, _ = kin.platform_from_chains(q11, q12, q21, q22)
+    a11, a12, a21, a22, *_ = kin.constraint_terms(x, y, q11, q21)
+    return inverse_condition_number(a11, a12, a21, a22)
 
 
 def assembly_modes(joint_position: np.ndarray, hysteresis: float = ASSEMBLY_MODE_HYSTERESIS) -> np.ndarray:

@@ -1,16 +1,30 @@
 """The controllers' view of the robot: platform state from encoders and model terms of eqs. 1, 23, 37.
 
 The platform pose is taken from the serial chains (actuated + passive encoders), averaged over both
-legs: unlike the forward kinematics from (q11, q21) alone, this stays well-conditioned on the Type 2
-locus, where the map q -> x degenerates.
+legs (:meth:`FiveBarKinematics.platform_from_chains`): unlike the forward kinematics from (q11, q21)
+alone, this stays well-conditioned on the Type 2 locus, where the map q -> x degenerates.
+
+A state sample the model cannot evaluate raises :class:`ModelEvaluationError` (never a
+ZeroDivisionError or a NaN): non-numeric or non-finite readings, encoders whose two chains do not close
+the loop (not an assembly of the mechanism), a Type 1 singularity (B singular) or terms that overflow.
 """
 from __future__ import annotations
 
 import dataclasses
 import math
 
+import numpy as np
+
 from fivebar_sim.kinematics import FiveBarKinematics
 from fivebar_sim.parameters import FiveBarParameters
+
+#: Largest distance between the two chains' tips [fraction of the link length] of an evaluable sample;
+#: encoder quantisation and noise open the measured loop by orders of magnitude less.
+MAX_LOOP_GAP = 0.02
+
+
+class ModelEvaluationError(ValueError):
+    """A state sample the control model cannot evaluate; no command may be computed from it."""
 
 
 @dataclasses.dataclass(slots=True)
@@ -46,6 +60,26 @@ class ModelTerms:
     f2: float
 
 
+_JOINT_KEYS = ("q11", "q21", "q12", "q22")
+
+
+def _readings(values, name: str) -> tuple[float, float, float, float]:
+    """The first four readings (q11, q21, q12, q22 order) as finite floats."""
+    if isinstance(values, np.ndarray):
+        values = values.tolist()
+    try:
+        a, b, c, d = float(values[0]), float(values[1]), float(values[2]), float(values[3])
+    except (TypeError, ValueError, IndexError, KeyError, OverflowError) as exc:
+        raise ModelEvaluationError(f"joint {name}: expected at least 4 numbers (q11, q21, q12, q22), "
+                                   f"got {values!r} ({exc})") from None
+    total = a + b + c + d
+    if total - total != 0.0:   # a NaN or an infinity among them (or their sum overflows)
+        for key, v in zip(_JOINT_KEYS, (a, b, c, d)):
+            if not math.isfinite(v):
+                raise ModelEvaluationError(f"joint {name} of {key} is not finite: {v!r}")
+    return a, b, c, d
+
+
 class ControlModel:
     """Identified-model form of eqs. 37-38 from a (possibly deliberately wrong) parameter set."""
 
@@ -54,29 +88,40 @@ class ControlModel:
         self.kin = FiveBarKinematics(params)
         self.ZZ1, self.ZZ2 = params.actuated_link_inertia_kgm2
         self.m = params.platform_mass_kg
+        self.max_loop_gap_m = MAX_LOOP_GAP * params.link_length_m
 
     def state(self, position, velocity) -> PlatformState:
-        """From encoder arrays in JOINT_ORDER (q11, q21, q12, q22, q13)."""
-        q11, q21, q12, q22 = float(position[0]), float(position[1]), float(position[2]), float(position[3])
-        qd11, qd21, qd12, qd22 = float(velocity[0]), float(velocity[1]), float(velocity[2]), float(velocity[3])
-        kin = self.kin
-        x1, y1, x2, y2 = kin.chain_tips(q11, q12, q21, q22)
-        v1x, v1y = kin.platform_velocity(q11, q12, qd11, qd12)
-        v2x, v2y = kin.platform_velocity(q21, q22, qd21, qd22)
-        return PlatformState(q11, q21, q12, q22, qd11, qd21, 0.5 * (x1 + x2), 0.5 * (y1 + y2),
-                             0.5 * (v1x + v2x), 0.5 * (v1y + v2y))
+        """From encoder arrays in layout.JOINT_NAMES order (q11, q21, q12, q22, q13)."""
+        q11, q21, q12, q22 = _readings(position, "position")
+        qd11, qd21, qd12, qd22 = _readings(velocity, "velocity")
+        x, y, xd, yd, gap = self.kin.platform_from_chains(q11, q12, q21, q22, qd11, qd12, qd21, qd22)
+        if not gap <= self.max_loop_gap_m:
+            raise ModelEvaluationError(
+                f"joint positions (q11, q21, q12, q22) = ({q11:.6g}, {q21:.6g}, {q12:.6g}, {q22:.6g}) rad are "
+                f"not an assembly of the five-bar: the chains' tips are {gap:.3g} m apart "
+                f"(at most {self.max_loop_gap_m:.3g} m)")
+        total = xd + yd
+        if total - total != 0.0:
+            raise ModelEvaluationError(f"platform velocity from the joint velocities overflows: ({xd!r}, {yd!r})")
+        return PlatformState(q11, q21, q12, q22, qd11, qd21, x, y, xd, yd)
 
     def terms(self, s: PlatformState) -> ModelTerms:
-        l = self.kin.l
-        bx1, bx2 = self.kin.base[0][0], self.kin.base[1][0]
-        c1, s1, c2, s2 = math.cos(s.q11), math.sin(s.q11), math.cos(s.q21), math.sin(s.q21)
-        r1x, r1y = s.x - bx1 - l * c1, s.y - l * s1   # x - A12
-        r2x, r2y = s.x - bx2 - l * c2, s.y - l * s2   # x - A22
-        b1 = -l * (r1y * c1 - r1x * s1)
-        b2 = -l * (r2y * c2 - r2x * s2)
-        v1x, v1y = s.xd + l * s1 * s.qd11, s.yd - l * c1 * s.qd11
-        v2x, v2y = s.xd + l * s2 * s.qd21, s.yd - l * c2 * s.qd21
-        bias1 = v1x * v1x + v1y * v1y + l * (r1x * c1 + r1y * s1) * s.qd11 * s.qd11
-        bias2 = v2x * v2x + v2y * v2y + l * (r2x * c2 + r2y * s2) * s.qd21 * s.qd21
+        """A, B, bias (eq. 1, :meth:`FiveBarKinematics.constraint_terms`) and friction f (eq. 37)."""
+        a11, a12, a21, a22, b1, b2, c1, c2 = self.kin.constraint_terms(s.x, s.y, s.q11, s.q21, s.xd, s.yd,
+                                                                       s.qd11, s.qd21)
         f1, f2 = self.params.friction_torque(s.qd11, s.qd21)
-        return ModelTerms(r1x, r1y, r2x, r2y, b1, b2, bias1, bias2, f1, f2)
+        if b1 == 0.0 or b2 == 0.0:
+            raise ModelEvaluationError(f"Type 1 singularity: B = diag({b1!r}, {b2!r}) is singular at "
+                                       f"q11={s.q11:.6g}, q21={s.q21:.6g} rad")
+        total = c1 + c2 + f1 + f2
+        if total - total != 0.0:
+            raise ModelEvaluationError(f"model terms overflow at this state: bias ({c1!r}, {c2!r}) m^2/s^2, "
+                                       f"friction ({f1!r}, {f2!r}) N m")
+        return ModelTerms(a11, a12, a21, a22, b1, b2, c1, c2, f1, f2)
+
+
+def finite_torque(tau1: float, tau2: float, law: str) -> tuple[float, float]:
+    """(tau1, tau2) [N m] if both are finite, else :class:`ModelEvaluationError` naming the law."""
+    if not (math.isfinite(tau1) and math.isfinite(tau2)):
+        raise ModelEvaluationError(f"{law}: torque ({tau1!r}, {tau2!r}) N m is not finite at this state")
+    return tau1, tau2

@@ -3,21 +3,21 @@ from __future__ import annotations
 
 import dataclasses
 
-from fivebar_sim.kinematics import inverse_condition_2x2
 from fivebar_sim.parameters import FiveBarParameters
 
 from .ctc import ComputedTorqueController
 from .model import ControlModel
-from .supervisor import Supervisor, blend
+from .supervisor import CONTROLLERS, Supervisor, blend
 from .trajectory import DesiredMotion
 from .virtual_constraint import VirtualConstraintController
 
-CONTROLLERS = ("multi", "ctc")
+__all__ = ["CONTROLLERS", "ControlGains", "ControlOutput", "MultiController"]
 
 
 @dataclasses.dataclass(frozen=True)
 class ControlGains:
-    """PD gains: CTC on the platform position [1/s^2, 1/s], VC on y of eq. 31 [1/s^2, 1/s]."""
+    """Gains of both laws and the supervisor's threshold: CTC on the platform position [1/s^2, 1/s],
+    VC on y of eq. 31 [1/s^2, 1/s], and epsilon of the blend (eq. 47, on 1/cond(A))."""
 
     ctc_kp: float = 900.0
     ctc_kd: float = 60.0
@@ -36,27 +36,23 @@ class ControlOutput:
 
 
 class MultiController:
-    """Supervisor + CTC + VC. ``controller='ctc'`` forces sigma = 0 (the CTC alone)."""
+    """Supervisor + CTC + VC. ``controller='ctc'`` forces sigma = 0 (the CTC alone).
+
+    :meth:`compute` returns a finite torque or raises model.ModelEvaluationError (never another error)."""
 
     def __init__(self, model_params: FiveBarParameters, gains: ControlGains = ControlGains(),
                  controller: str = "multi"):
-        if controller not in CONTROLLERS:
-            raise ValueError(f"controller: {controller!r} is not one of {CONTROLLERS}")
+        self.supervisor = Supervisor(gains.epsilon, controller)
         self.controller = controller
         self.model = ControlModel(model_params)
-        self.supervisor = Supervisor(gains.epsilon)
         self.ctc = ComputedTorqueController(self.model, gains.ctc_kp, gains.ctc_kd)
         self.vc = VirtualConstraintController(self.model, gains.vc_kp, gains.vc_kd)
 
-    def sigma(self, inverse_condition: float) -> float:
-        return self.supervisor.weight(inverse_condition) if self.controller == "multi" else 0.0
-
     def compute(self, position, velocity, desired: DesiredMotion) -> ControlOutput:
-        """Torque from encoder arrays (JOINT_ORDER) and the desired motion of the same instant."""
+        """Torque from encoder arrays (layout.JOINT_NAMES order) and the desired motion of the same instant."""
         s = self.model.state(position, velocity)
         t = self.model.terms(s)
-        r = inverse_condition_2x2(t.a11, t.a12, t.a21, t.a22)
-        sigma = self.sigma(r)
+        r, sigma = self.supervisor.assess(t)
         u_ctc = self.ctc.torque(s, t, desired)
         u_vc = self.vc.torque(s, t, desired)
         return ControlOutput(blend(sigma, u_vc, u_ctc), sigma, r, u_ctc, u_vc)

@@ -6,14 +6,23 @@ weight 1 there (docs/paper-notes.md):
     sigma = 1                 if r <= eps
     sigma = 2 - r / eps       if eps < r < 2 eps
     sigma = 0                 if r >= 2 eps,          r = 1/cond(A).
+:meth:`Supervisor.assess` and :func:`blend` are the one wiring of eq. 47, used by the headless
+multi-controller and by the supervisor node alike.
 """
 from __future__ import annotations
 
 import math
 
+from fivebar_sim.kinematics import inverse_condition_number
 
-class NoFiniteCommandError(RuntimeError):
-    """Neither candidate that the blend needs is finite: no torque may be sent."""
+from .model import ModelEvaluationError, ModelTerms
+
+#: The multi-controller blends both laws; 'ctc' forces sigma = 0 (the CTC alone).
+CONTROLLERS = ("multi", "ctc")
+
+
+class NoFiniteCommandError(ModelEvaluationError):
+    """A candidate that the blend needs is not finite: no torque may be sent."""
 
 
 def blend_weight(inverse_condition: float, epsilon: float) -> float:
@@ -26,7 +35,8 @@ def blend_weight(inverse_condition: float, epsilon: float) -> float:
 
 
 def blend(sigma: float, u_vc, u_ctc) -> tuple[float, float]:
-    """u = sigma u_vc + (1 - sigma) u_ctc (eq. 47); a candidate with weight 0 is not evaluated."""
+    """u = sigma u_vc + (1 - sigma) u_ctc (eq. 47); a candidate with weight 0 is ignored (it may be
+    non-finite, e.g. the CTC's on the locus)."""
     if sigma >= 1.0:
         u = (float(u_vc[0]), float(u_vc[1]))
     elif sigma <= 0.0:
@@ -42,10 +52,19 @@ def blend(sigma: float, u_vc, u_ctc) -> tuple[float, float]:
 class Supervisor:
     """Chooses the weight of each law from the state sample's A (eq. 47)."""
 
-    def __init__(self, epsilon: float = 0.1):
+    def __init__(self, epsilon: float = 0.1, controller: str = "multi"):
         if not (math.isfinite(epsilon) and 0.0 < epsilon < 0.5):
             raise ValueError(f"epsilon must be in (0, 0.5) (1/cond(A) <= 1), got {epsilon!r}")
+        if controller not in CONTROLLERS:
+            raise ValueError(f"controller: {controller!r} is not one of {CONTROLLERS}")
         self.epsilon = float(epsilon)
+        self.controller = controller
 
     def weight(self, inverse_condition: float) -> float:
-        return blend_weight(inverse_condition, self.epsilon)
+        """sigma for 1/cond(A); always 0 with controller 'ctc'."""
+        return blend_weight(inverse_condition, self.epsilon) if self.controller == "multi" else 0.0
+
+    def assess(self, t: ModelTerms) -> tuple[float, float]:
+        """(1/cond(A), sigma) of one state sample's model terms."""
+        r = inverse_condition_number(t.a11, t.a12, t.a21, t.a22)
+        return r, self.weight(r)

@@ -125,8 +125,8 @@ class QuinticTrajectory:
                 q11, q21 = self.kin.inverse_kinematics(*p)
             except UnreachableError as exc:
                 raise TrajectoryError(f"waypoint {i} {p.tolist()} is unreachable: {exc}") from None
-            _, B = self.kin.matrices(p[0], p[1], q11, q21)
-            if type1_measure(B, self.kin.l) < TYPE1_MARGIN:
+            b1, b2 = self.kin.constraint_terms(float(p[0]), float(p[1]), q11, q21)[4:6]
+            if type1_measure(b1, b2, self.kin.l) < TYPE1_MARGIN:
                 raise TrajectoryError(f"waypoint {i} {p.tolist()} is at a Type 1 singularity of the working mode")
         return pts
 
@@ -140,8 +140,8 @@ class QuinticTrajectory:
                 q11, q21 = self.kin.inverse_kinematics(x, y)
             except UnreachableError as exc:
                 raise TrajectoryError(f"{name} leaves the workspace at ({x:.4f}, {y:.4f}) m: {exc}") from None
-            _, B = self.kin.matrices(x, y, q11, q21)
-            if type1_measure(B, self.kin.l) < TYPE1_MARGIN:
+            b1, b2 = self.kin.constraint_terms(float(x), float(y), q11, q21)[4:6]
+            if type1_measure(b1, b2, self.kin.l) < TYPE1_MARGIN:
                 raise TrajectoryError(f"{name} passes a Type 1 singularity of the working mode near "
                                       f"({x:.4f}, {y:.4f}) m")
 
@@ -156,7 +156,3 @@ class QuinticTrajectory:
     def planned_crossings(self) -> int:
         """Number of Type 2 crossings along the planned straight paths (assembly-mode changes)."""
         return sum(int(np.count_nonzero(np.diff(path_assembly_modes(self.kin, s.start, s.end)))) for s in self.segments)
-
-
-def paper_waypoints() -> list[tuple[float, float]]:
-    return [PAPER_WAYPOINTS[c] for c in PAPER_SEQUENCE]

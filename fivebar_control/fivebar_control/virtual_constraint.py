@@ -29,7 +29,7 @@ import numpy as np
 from fivebar_sim.kinematics import free_direction_2x2
 
 from .ctc import check_gains
-from .model import ControlModel, ModelTerms, PlatformState
+from .model import ControlModel, ModelEvaluationError, ModelTerms, PlatformState, finite_torque
 from .trajectory import DesiredMotion
 
 #: Below this |t_s . d| the straight-path constraint is frozen (h' = 0).
@@ -115,9 +115,10 @@ class VirtualConstraintController:
         self.output_rate = 0.0  # dy/dt [kg m/s]
 
     def torque(self, s: PlatformState, t: ModelTerms, d: DesiredMotion) -> tuple[float, float]:
+        """Torque [N m] (eq. 36); :class:`ModelEvaluationError` if it is not finite (the law's state,
+        t_s and y, then stays as it was)."""
         m = self.model
         tx, ty = free_direction_2x2(t.a11, t.a12, t.a21, t.a22, *self.free_direction)
-        self.free_direction = (tx, ty)
         vx, vy = ty, -tx                                             # V_c (eq. 41)
         mass = m.m
         xi1, xid1 = mass * (tx * s.x + ty * s.y), mass * (tx * s.xd + ty * s.yd)
@@ -131,12 +132,16 @@ class VirtualConstraintController:
             k = dx * (s.x - px) + dy * (s.y - py)
             dh, h = 0.0, mass * (vx * (px + k * dx) + vy * (py + k * dy))
         y, yd = xic - h, xidc - dh * xid1
-        self.output, self.output_rate = y, yd
         v = -self.kp * y - self.kd * yd                              # eq. 34 with xidd_1 = 0, h'' = 0
         j1 = -(t.a11 * vx + t.a12 * vy) / t.b1                      # J_s = -B^-1 A V_c^T
         j2 = -(t.a21 * vx + t.a22 * vy) / t.b2
         bb1, bb2 = -t.c1 / t.b1, -t.c2 / t.b2                        # b of eq. 23
         ms = 1.0 + (m.ZZ1 * j1 * j1 + m.ZZ2 * j2 * j2) / mass
         cs = j1 * (m.ZZ1 * bb1 + t.f1) + j2 * (m.ZZ2 * bb2 + t.f2)
-        k = (ms * v + cs) / (j1 * j1 + j2 * j2)                       # (J_s^T)^+ = J_s / |J_s|^2
-        return k * j1, k * j2
+        norm2 = j1 * j1 + j2 * j2
+        if norm2 == 0.0:
+            raise ModelEvaluationError("virtual-constraint law: J_s = -B^-1 A V_c^T is zero at this state")
+        k = (ms * v + cs) / norm2                                    # (J_s^T)^+ = J_s / |J_s|^2
+        tau = finite_torque(k * j1, k * j2, "virtual-constraint law")
+        self.free_direction, self.output, self.output_rate = (tx, ty), y, yd
+        return tau

@@ -10,7 +10,8 @@ Two independent formulations of the same mechanism:
   by ``constraintDynamics`` (proximal KKT; mu > 0 because the z row of a 3D point constraint is empty
   in a planar mechanism).
 * :class:`RedundantKKTFiveBar` -- a hand KKT system in (q11, q21, x, y) with constant diagonal mass and
-  the two loop constraints of eq. 1, solved by its 2x2 Schur complement; used to cross-check Pinocchio.
+  the two loop constraints of eq. 1, solved in plain floats by its 2x2 Schur complement; several times
+  faster than the Pinocchio call through Python, and held against Pinocchio by the tests.
 
 In both, the loop-closure Jacobian keeps full rank at a Type 2 singularity (only its block A does not),
 so the constrained accelerations stay bounded there. Drift is controlled by projecting positions and
@@ -37,9 +38,11 @@ class FiveBarDynamicsBase:
         self.kin = FiveBarKinematics(params)
         self.ZZ1, self.ZZ2 = params.actuated_link_inertia_kgm2
         self.m = params.platform_mass_kg
+        #: f(qd) of eq. 37 as the plant applies it: identified + unmodelled friction [N m]
+        self.friction_torque = params.plant_friction().friction_torque
 
     def net_actuator_torque(self, tau: tuple[float, float], qd11: float, qd21: float) -> tuple[float, float]:
-        f1, f2 = self.params.friction_torque(qd11, qd21)
+        f1, f2 = self.friction_torque(qd11, qd21)
         return tau[0] - f1, tau[1] - f2
 
     def project(self, y) -> tuple:
@@ -158,23 +161,21 @@ class RedundantKKTFiveBar(FiveBarDynamicsBase):
 
     def state_from_platform(self, x: float, y: float, xd: float = 0.0, yd: float = 0.0) -> tuple:
         q11, q21 = self.kin.inverse_kinematics(x, y)
-        A, B = self.kin.matrices(x, y, q11, q21)
+        A, B = self.kin.constraint_matrices(x, y, q11, q21)
         qd = -np.linalg.solve(B, A @ np.array([xd, yd]))
         return (q11, q21, x, y, float(qd[0]), float(qd[1]), xd, yd)
 
+    def __init__(self, params: FiveBarParameters):
+        super().__init__(params)
+        self._terms = self.kin.constraint_terms
+        self._inv_mass = (1.0 / self.ZZ1, 1.0 / self.ZZ2, 1.0 / self.m)
+
     def acceleration(self, y, tau: tuple[float, float]) -> tuple[float, float, float, float]:
         q11, q21, px, py, qd11, qd21, vx, vy = y
-        t1, t2 = self.net_actuator_torque(tau, qd11, qd21)
-        l, iz1, iz2, im = self.kin.l, 1.0 / self.ZZ1, 1.0 / self.ZZ2, 1.0 / self.m
-        rows = []
-        for bx, q, qd in ((self.kin.base[0][0], q11, qd11), (self.kin.base[1][0], q21, qd21)):
-            c, s = math.cos(q), math.sin(q)
-            rx, ry = px - bx - l * c, py - l * s                        # row of A: x - A_i2
-            b = -l * (ry * c - rx * s)                                 # B_ii
-            wx, wy = vx + l * s * qd, vy - l * c * qd
-            bias = wx * wx + wy * wy + l * (rx * c + ry * s) * qd * qd  # Adot xd + Bdot qd
-            rows.append((rx, ry, b, bias))
-        (r1x, r1y, b1, c1), (r2x, r2y, b2, c2) = rows
+        f1, f2 = self.friction_torque(qd11, qd21)
+        t1, t2 = tau[0] - f1, tau[1] - f2
+        iz1, iz2, im = self._inv_mass
+        r1x, r1y, r2x, r2y, b1, b2, c1, c2 = self._terms(px, py, q11, q21, vx, vy, qd11, qd21)   # eq. 1
         # Schur complement S = Phi M^-1 Phi^T, Phi = [B A];  S lambda = -bias - Phi M^-1 F
         s00 = (r1x * r1x + r1y * r1y) * im + b1 * b1 * iz1
         s01 = (r1x * r2x + r1y * r2y) * im
@@ -196,11 +197,8 @@ class RedundantKKTFiveBar(FiveBarDynamicsBase):
 
     def constraint_jacobian(self, z):
         """[B A] (eq. 1) as two rows over (q11, q21, x, y)."""
-        l = self.kin.l
-        c1, s1, c2, s2 = math.cos(z[0]), math.sin(z[0]), math.cos(z[1]), math.sin(z[1])
-        r1x, r1y = z[2] - self.kin.base[0][0] - l * c1, z[3] - l * s1
-        r2x, r2y = z[2] - self.kin.base[1][0] - l * c2, z[3] - l * s2
-        return ((-l * (r1y * c1 - r1x * s1), 0.0, r1x, r1y), (0.0, -l * (r2y * c2 - r2x * s2), r2x, r2y))
+        r1x, r1y, r2x, r2y, b1, b2, _, _ = self._terms(z[2], z[3], z[0], z[1])
+        return ((b1, 0.0, r1x, r1y), (0.0, b2, r2x, r2y))
 
     def loop_closure_error(self, y) -> float:
         """Largest | |x - A_i2| - l | [m]."""
@@ -224,9 +222,11 @@ class RedundantKKTFiveBar(FiveBarDynamicsBase):
 
 
 BACKENDS = {PinocchioFiveBar.name: PinocchioFiveBar, RedundantKKTFiveBar.name: RedundantKKTFiveBar}
+#: The plant's formulation when a scenario names none.
+DEFAULT_BACKEND = PinocchioFiveBar.name
 
 
-def make_dynamics(params: FiveBarParameters, backend: str = "pinocchio") -> FiveBarDynamicsBase:
+def make_dynamics(params: FiveBarParameters, backend: str = DEFAULT_BACKEND) -> FiveBarDynamicsBase:
     try:
         return BACKENDS[backend](params)
     except KeyError:

@@ -6,7 +6,8 @@ q12 = angle of A12->A13 minus q11, q22 = angle of A22->A13 minus q21, q13 = (q21
 so beta = q11 + q12 + q13 = q21 + q22.
 
 Loop closure phi_i = (|x - A_i2(q_i1)|^2 - l^2) / 2 = 0 gives eq. 1, A xd + B qd = 0, with
-A = [(x - A12)^T; (x - A22)^T] and B = diag(-(x - A_i2) . dA_i2/dq_i1) = diag(-l^2 sin q_i2).
+A = [(x - A12)^T; (x - A22)^T] and B = diag(-(x - A_i2) . dA_i2/dq_i1) = diag(-l^2 sin q_i2); the one
+place these are computed is :meth:`FiveBarKinematics.constraint_terms` (floats or arrays of samples).
 Type 2 (A singular) <=> sin q13 = 0: the distal links are aligned. Type 1 (B singular) <=> sin q_i2 = 0.
 """
 from __future__ import annotations
@@ -36,19 +37,21 @@ class FiveBarKinematics:
         self.base = ((-self.a / 2.0, 0.0), (self.a / 2.0, 0.0))
         self.branches = params.working_mode_branches
 
-    # ---- positions -------------------------------------------------------------------------
-    def elbows(self, q11: float, q21: float) -> tuple[float, float, float, float]:
+    # ---- positions (floats, or numpy arrays of samples) -------------------------------------
+    def elbows(self, q11, q21) -> tuple:
         """(A12x, A12y, A22x, A22y) [m]."""
+        trig = _trig(q11)
         l, (b1, b2) = self.l, self.base
-        return (b1[0] + l * math.cos(q11), l * math.sin(q11),
-                b2[0] + l * math.cos(q21), l * math.sin(q21))
+        return (b1[0] + l * trig.cos(q11), l * trig.sin(q11),
+                b2[0] + l * trig.cos(q21), l * trig.sin(q21))
 
-    def chain_tips(self, q11: float, q12: float, q21: float, q22: float) -> tuple[float, float, float, float]:
+    def chain_tips(self, q11, q12, q21, q22) -> tuple:
         """Platform position reached by chain 1 and by chain 2 as open serial chains [m]."""
+        trig = _trig(q11)
         e1x, e1y, e2x, e2y = self.elbows(q11, q21)
         l = self.l
-        return (e1x + l * math.cos(q11 + q12), e1y + l * math.sin(q11 + q12),
-                e2x + l * math.cos(q21 + q22), e2y + l * math.sin(q21 + q22))
+        return (e1x + l * trig.cos(q11 + q12), e1y + l * trig.sin(q11 + q12),
+                e2x + l * trig.cos(q21 + q22), e2y + l * trig.sin(q21 + q22))
 
     def inverse_kinematics(self, x: float, y: float, branches: tuple[int, int] | None = None) -> tuple[float, float]:
         """Actuated angles (q11, q21) [rad] for platform (x, y) in a working mode (default: the configured one)."""
@@ -87,35 +90,51 @@ class FiveBarKinematics:
         return wrap_angle(th1 - q11), wrap_angle(th2 - q21), wrap_angle(th2 - th1)
 
     # ---- first and second order ------------------------------------------------------------
-    def matrices(self, x: float, y: float, q11: float, q21: float) -> tuple[np.ndarray, np.ndarray]:
-        """A and B of eq. 1 (A xd + B qd = 0) [m], [m^2/rad]."""
-        e1x, e1y, e2x, e2y = self.elbows(q11, q21)
+    def constraint_terms(self, x, y, q11, q21, xd=0.0, yd=0.0, qd11=0.0, qd21=0.0) -> tuple:
+        """Eq. 1 and its time derivative in one pass: (a11, a12, a21, a22, b1, b2, c1, c2).
+
+        A = [(x - A12)^T; (x - A22)^T] [m], B = diag(b1, b2) [m^2/rad] and the bias c = Adot xd + Bdot qd
+        [m^2/s^2] of A xdd + B qdd + c = 0. Floats, or numpy arrays of samples (then vectorised)."""
+        trig = _trig(q11)
         l = self.l
-        A = np.array([[x - e1x, y - e1y], [x - e2x, y - e2y]])
-        B = np.array([[-((x - e1x) * -l * math.sin(q11) + (y - e1y) * l * math.cos(q11)), 0.0],
-                      [0.0, -((x - e2x) * -l * math.sin(q21) + (y - e2y) * l * math.cos(q21))]])
-        return A, B
+        c1, s1, c2, s2 = trig.cos(q11), trig.sin(q11), trig.cos(q21), trig.sin(q21)
+        r1x, r1y = x - self.base[0][0] - l * c1, y - l * s1   # x - A12
+        r2x, r2y = x - self.base[1][0] - l * c2, y - l * s2   # x - A22
+        # d/dt[(x - P) . (xd - Pd)] - (x - P) . (xdd - P' qdd) = |xd - Pd|^2 - (x - P) . P'' qd^2
+        v1x, v1y = xd + l * s1 * qd11, yd - l * c1 * qd11      # xd - d(A12)/dt
+        v2x, v2y = xd + l * s2 * qd21, yd - l * c2 * qd21
+        return (r1x, r1y, r2x, r2y, -l * (r1y * c1 - r1x * s1), -l * (r2y * c2 - r2x * s2),
+                v1x * v1x + v1y * v1y + l * (r1x * c1 + r1y * s1) * qd11 * qd11,
+                v2x * v2x + v2y * v2y + l * (r2x * c2 + r2y * s2) * qd21 * qd21)
+
+    def constraint_matrices(self, x: float, y: float, q11: float, q21: float) -> tuple[np.ndarray, np.ndarray]:
+        """A and B of eq. 1 (A xd + B qd = 0) as 2x2 arrays [m], [m^2/rad]."""
+        a11, a12, a21, a22, b1, b2, _, _ = self.constraint_terms(x, y, q11, q21)
+        return np.array([[a11, a12], [a21, a22]]), np.array([[b1, 0.0], [0.0, b2]])
 
     def constraint_bias(self, x: float, y: float, xd: float, yd: float,
                         q11: float, q21: float, qd11: float, qd21: float) -> np.ndarray:
         """Adot xd + Bdot qd [m^2/s^2]: the time derivative of eq. 1 is A xdd + B qdd + this = 0."""
-        l = self.l
-        out = np.empty(2)
-        for i, (q, qd) in enumerate(((q11, qd11), (q21, qd21))):
-            bx = self.base[i][0]
-            ex, ey = bx + l * math.cos(q), l * math.sin(q)
-            rx, ry = x - ex, y - ey                                  # x - A_i2
-            vx, vy = xd + l * math.sin(q) * qd, yd - l * math.cos(q) * qd  # xd - d(A_i2)/dt
-            # d/dt[(x - P) . (xd - Pd)] - (x - P) . (xdd - P' qdd) = |xd - Pd|^2 - (x - P) . P'' qd^2
-            out[i] = vx * vx + vy * vy + (rx * l * math.cos(q) + ry * l * math.sin(q)) * qd * qd
-        return out
+        return np.array(self.constraint_terms(x, y, q11, q21, xd, yd, qd11, qd21)[6:])
 
-    def platform_velocity(self, q11: float, q12: float, qd11: float, qd12: float) -> tuple[float, float]:
-        """Platform velocity [m/s] from chain 1 (well-conditioned at Type 2, unlike FK from q11, q21)."""
+    def platform_velocity(self, q11, q12, qd11, qd12) -> tuple:
+        """Platform velocity [m/s] from one chain (well-conditioned at Type 2, unlike FK from q11, q21)."""
+        trig = _trig(q11)
         l = self.l
         t = q11 + q12
         w = qd11 + qd12
-        return (-l * math.sin(q11) * qd11 - l * math.sin(t) * w, l * math.cos(q11) * qd11 + l * math.cos(t) * w)
+        return (-l * trig.sin(q11) * qd11 - l * trig.sin(t) * w, l * trig.cos(q11) * qd11 + l * trig.cos(t) * w)
+
+    def platform_from_chains(self, q11, q12, q21, q22, qd11=0.0, qd12=0.0, qd21=0.0, qd22=0.0) -> tuple:
+        """Platform (x, y, xd, yd) [m, m/s] from both serial chains' encoders, averaged over the legs.
+
+        Unlike the forward kinematics from (q11, q21) alone, this stays well-conditioned on the Type 2
+        locus. Also returns the loop gap |tip 1 - tip 2| [m] (0 for an assembled mechanism)."""
+        x1, y1, x2, y2 = self.chain_tips(q11, q12, q21, q22)
+        v1x, v1y = self.platform_velocity(q11, q12, qd11, qd12)
+        v2x, v2y = self.platform_velocity(q21, q22, qd21, qd22)
+        gap = _trig(q11).hypot(x1 - x2, y1 - y2)
+        return 0.5 * (x1 + x2), 0.5 * (y1 + y2), 0.5 * (v1x + v2x), 0.5 * (v1y + v2y), gap
 
     def platform_acceleration(self, q11: float, q12: float, qd11: float, qd12: float,
                               qdd11: float, qdd12: float) -> tuple[float, float]:
@@ -128,17 +147,23 @@ class FiveBarKinematics:
 
 
 # ---- Type 1 / Type 2 measures ------------------------------------------------------------------
-def inverse_condition_number(A: np.ndarray) -> float:
-    """1/cond(A) = sigma_min / sigma_max of a 2x2 matrix (0 on the Type 2 locus)."""
-    return inverse_condition_2x2(float(A[0, 0]), float(A[0, 1]), float(A[1, 0]), float(A[1, 1]))
+def _trig(value):
+    """math for floats, numpy for arrays of samples: one formula serves both."""
+    return np if isinstance(value, np.ndarray) else math
 
 
-def inverse_condition_2x2(a: float, b: float, c: float, d: float) -> float:
-    """1/cond of [[a, b], [c, d]] in closed form: sigma^2 = (S -+ sqrt(S^2 - 4 det^2)) / 2."""
-    s = a * a + b * b + c * c + d * d
+def inverse_condition_number(a11, a12, a21, a22):
+    """1/cond(A) = sigma_min / sigma_max of A = [[a11, a12], [a21, a22]] (0 on the Type 2 locus).
+
+    Closed form sigma^2 = (S -+ sqrt(S^2 - 4 det^2)) / 2, S = |A|_F^2; floats, or numpy arrays."""
+    s = a11 * a11 + a12 * a12 + a21 * a21 + a22 * a22
+    det = a11 * a22 - a12 * a21
+    if isinstance(s, np.ndarray):
+        smax2 = 0.5 * (s + np.sqrt(np.maximum(s * s - 4.0 * det * det, 0.0)))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(s == 0.0, 0.0, np.abs(det) / smax2)
     if s == 0.0:
         return 0.0
-    det = a * d - b * c
     smax2 = 0.5 * (s + math.sqrt(max(s * s - 4.0 * det * det, 0.0)))
     return abs(det) / smax2  # sigma_min = abs(det) / sigma_max
 
@@ -164,9 +189,9 @@ def free_direction_2x2(a: float, b: float, c: float, d: float, prev_x: float = 0
     return tx, ty
 
 
-def type1_measure(B: np.ndarray, link_length_m: float) -> float:
-    """min_i |sin q_i2| = min_i |B_ii| / l^2 (0 on a Type 1 singularity)."""
-    return min(abs(B[0, 0]), abs(B[1, 1])) / link_length_m ** 2
+def type1_measure(b1: float, b2: float, link_length_m: float) -> float:
+    """min_i |sin q_i2| = min_i |b_i| / l^2 from B = diag(b1, b2) of eq. 1 (0 on a Type 1 singularity)."""
+    return min(abs(b1), abs(b2)) / link_length_m ** 2
 
 
 def assembly_mode(q13: float) -> int:

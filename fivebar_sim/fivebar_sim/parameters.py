@@ -1,7 +1,10 @@
 """The one parameter type of the five-bar: plant truth and controller model alike.
 
 Values come from ``config/dextar_nominal.yaml`` (nominal, not identified). A controller can be handed a
-deliberately wrong model with :meth:`FiveBarParameters.with_model_error`.
+deliberately wrong model with :meth:`FiveBarParameters.with_model_error`. Plant-only options (defaults:
+today's behaviour) model what a controller does not know: unmodelled friction (dynamics.unmodelled_*),
+drive torque noise (actuators.torque_noise_std_Nm) and velocities from encoder differences
+(sensors.velocity_measurement); keys absent from a file take these defaults (:data:`OPTIONAL_KEYS`).
 """
 from __future__ import annotations
 
@@ -19,6 +22,17 @@ WORKING_MODES = {
     "elbows_in": (-1, 1),
     "elbows_left": (1, 1),
     "elbows_right": (-1, -1),
+}
+
+#: How the joint velocities are measured: read directly (quantised to velocity_resolution_rad_s, with
+#: joint_velocity_noise_std_rad_s) or as the difference of successive position readings over the period.
+VELOCITY_MEASUREMENTS = ("direct", "encoder_difference")
+
+#: Keys that a parameter file may omit, with their defaults (each default is today's behaviour).
+OPTIONAL_KEYS = {
+    "dynamics": {"unmodelled_viscous_friction_Nms_per_rad": [0.0, 0.0], "unmodelled_coulomb_friction_Nm": [0.0, 0.0]},
+    "actuators": {"torque_noise_std_Nm": [0.0, 0.0]},
+    "sensors": {"velocity_measurement": "direct"},
 }
 
 
@@ -69,12 +83,20 @@ class FiveBarParameters:
     imu_gyro_noise_std_rad_s: float
     seed: int
     label: str = "nominal"
+    # plant-only options (the controllers' model never uses them)
+    unmodelled_viscous_friction_Nms_per_rad: tuple[float, float] = (0.0, 0.0)
+    unmodelled_coulomb_friction_Nm: tuple[float, float] = (0.0, 0.0)
+    torque_noise_std_Nm: tuple[float, float] = (0.0, 0.0)
+    velocity_measurement: str = "direct"
 
     def __post_init__(self) -> None:
         a, l = self.actuated_joint_distance_m, self.link_length_m
         if self.working_mode not in WORKING_MODES:
             raise ParameterError(
                 f"geometry.working_mode: {self.working_mode!r} is not one of {sorted(WORKING_MODES)}")
+        if self.velocity_measurement not in VELOCITY_MEASUREMENTS:
+            raise ParameterError(f"sensors.velocity_measurement: {self.velocity_measurement!r} is not one of "
+                                 f"{list(VELOCITY_MEASUREMENTS)}")
         if not a < 4.0 * l:
             raise ParameterError("geometry.actuated_joint_distance_m: must be < 4 link lengths "
                                  f"(a={a}, l={l}), or no point is reachable by both legs")
@@ -98,6 +120,8 @@ class FiveBarParameters:
         def get(sec: str, key: str) -> Any:
             s = section(sec)
             if key not in s:
+                if key in OPTIONAL_KEYS.get(sec, {}):
+                    return OPTIONAL_KEYS[sec][key]
                 raise ParameterError(f"{sec}.{key}: missing")
             return s[key]
 
@@ -105,6 +129,10 @@ class FiveBarParameters:
         seed = get(sen, "seed")
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             raise ParameterError(f"sensors.seed: expected a non-negative integer, got {seed!r}")
+        velocity_measurement = get(sen, "velocity_measurement")
+        if not isinstance(velocity_measurement, str):
+            raise ParameterError(f"sensors.velocity_measurement: expected one of {list(VELOCITY_MEASUREMENTS)}, "
+                                 f"got {velocity_measurement!r}")
         mode = get(g, "working_mode")
         if not isinstance(mode, str):
             raise ParameterError(f"geometry.working_mode: expected a string, got {mode!r}")
@@ -139,6 +167,14 @@ class FiveBarParameters:
                                              f"{sen}.imu_gyro_noise_std_rad_s", non_negative=True),
             seed=seed,
             label=str(data.get("label", "nominal")),
+            unmodelled_viscous_friction_Nms_per_rad=_pair(
+                get(d, "unmodelled_viscous_friction_Nms_per_rad"), f"{d}.unmodelled_viscous_friction_Nms_per_rad",
+                non_negative=True),
+            unmodelled_coulomb_friction_Nm=_pair(get(d, "unmodelled_coulomb_friction_Nm"),
+                                                 f"{d}.unmodelled_coulomb_friction_Nm", non_negative=True),
+            torque_noise_std_Nm=_pair(get(act, "torque_noise_std_Nm"), f"{act}.torque_noise_std_Nm",
+                                      non_negative=True),
+            velocity_measurement=velocity_measurement,
         )
 
     def to_mapping(self) -> dict[str, Any]:
@@ -152,14 +188,18 @@ class FiveBarParameters:
                          "viscous_friction_Nms_per_rad": list(self.viscous_friction_Nms_per_rad),
                          "coulomb_friction_Nm": list(self.coulomb_friction_Nm),
                          "coulomb_velocity_scale_rad_s": self.coulomb_velocity_scale_rad_s,
-                         "gravity_mps2": self.gravity_mps2},
-            "actuators": {"torque_limit_Nm": list(self.torque_limit_Nm)},
+                         "gravity_mps2": self.gravity_mps2,
+                         "unmodelled_viscous_friction_Nms_per_rad": list(self.unmodelled_viscous_friction_Nms_per_rad),
+                         "unmodelled_coulomb_friction_Nm": list(self.unmodelled_coulomb_friction_Nm)},
+            "actuators": {"torque_limit_Nm": list(self.torque_limit_Nm),
+                          "torque_noise_std_Nm": list(self.torque_noise_std_Nm)},
             "sensors": {"encoder_resolution_rad": self.encoder_resolution_rad,
                         "velocity_resolution_rad_s": self.velocity_resolution_rad_s,
                         "joint_position_noise_std_rad": self.joint_position_noise_std_rad,
                         "joint_velocity_noise_std_rad_s": self.joint_velocity_noise_std_rad_s,
                         "imu_accel_noise_std_mps2": self.imu_accel_noise_std_mps2,
                         "imu_gyro_noise_std_rad_s": self.imu_gyro_noise_std_rad_s,
+                        "velocity_measurement": self.velocity_measurement,
                         "seed": self.seed},
         }
 
@@ -180,15 +220,26 @@ class FiveBarParameters:
         )
 
     def ideal_sensors(self) -> "FiveBarParameters":
-        """Same mechanism with perfect sensors (no quantisation, no noise)."""
+        """Same mechanism with perfect sensors (no quantisation, no noise, velocities read directly)."""
         return dataclasses.replace(
-            self, encoder_resolution_rad=0.0, velocity_resolution_rad_s=0.0,
+            self, encoder_resolution_rad=0.0, velocity_resolution_rad_s=0.0, velocity_measurement="direct",
             joint_position_noise_std_rad=0.0, joint_velocity_noise_std_rad_s=0.0,
             imu_accel_noise_std_mps2=0.0, imu_gyro_noise_std_rad_s=0.0)
 
     def without_friction(self) -> "FiveBarParameters":
-        return dataclasses.replace(self, viscous_friction_Nms_per_rad=(0.0, 0.0),
-                                   coulomb_friction_Nm=(0.0, 0.0))
+        return dataclasses.replace(self, viscous_friction_Nms_per_rad=(0.0, 0.0), coulomb_friction_Nm=(0.0, 0.0),
+                                   unmodelled_viscous_friction_Nms_per_rad=(0.0, 0.0),
+                                   unmodelled_coulomb_friction_Nm=(0.0, 0.0))
+
+    def plant_friction(self) -> "FiveBarParameters":
+        """The friction the plant applies as the f of :meth:`friction_torque`: identified + unmodelled
+        (a model never sees the unmodelled part; with it at 0 this is the same friction bit for bit)."""
+        fv, fc = self.viscous_friction_Nms_per_rad, self.coulomb_friction_Nm
+        uv, uc = self.unmodelled_viscous_friction_Nms_per_rad, self.unmodelled_coulomb_friction_Nm
+        return dataclasses.replace(self, viscous_friction_Nms_per_rad=(fv[0] + uv[0], fv[1] + uv[1]),
+                                   coulomb_friction_Nm=(fc[0] + uc[0], fc[1] + uc[1]),
+                                   unmodelled_viscous_friction_Nms_per_rad=(0.0, 0.0),
+                                   unmodelled_coulomb_friction_Nm=(0.0, 0.0))
 
     def friction_torque(self, qd1: float, qd2: float) -> tuple[float, float]:
         """Actuator friction f of eq. 37 [N m]: viscous + smoothed Coulomb (tanh, see paper-notes)."""
@@ -213,8 +264,19 @@ def load_parameters(path: str | Path | None = None,
     except (OSError, yaml.YAMLError) as exc:
         raise ParameterError(f"{path}: cannot read parameter file: {exc}") from exc
     if overrides:
-        data = _merge(data, overrides)
+        data = _merge(_with_optional_keys(data), overrides)
     return FiveBarParameters.from_mapping(data)
+
+
+def _with_optional_keys(data: Any) -> Any:
+    """``data`` with the :data:`OPTIONAL_KEYS` it omits filled in, so that overrides can name them."""
+    if not isinstance(data, Mapping):
+        return data
+    out = dict(data)
+    for sec, keys in OPTIONAL_KEYS.items():
+        if isinstance(out.get(sec), Mapping):
+            out[sec] = {**keys, **out[sec]}
+    return out
 
 
 def _merge(base: Any, over: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:

@@ -1,8 +1,12 @@
 """The plant: closed-chain dynamics integrated over a control period, actuators and sensors.
 
-The torque command is held during the period (zero-order hold), saturated at the actuator limit and
-opposed by friction; the integrator takes ``substeps`` RK4 steps, then projects onto the loop constraints. Sensors: quantised (and optionally noisy) joint encoders on all five joints, the applied
-torques, and an IMU at A13 on chain 1's distal link (specific force in the sensor frame, incl. gravity).
+The torque command is held during the period (zero-order hold), saturated at the actuator limit, with
+optional drive noise (actuators.torque_noise_std_Nm, drawn once per period, the sum saturated again),
+and opposed by friction (identified + unmodelled, FiveBarParameters.plant_friction); the integrator takes
+``substeps`` RK4 steps, then projects onto the loop constraints. Sensors: quantised (and optionally
+noisy) joint encoders on all five joints, velocities read directly or as encoder differences
+(sensors.velocity_measurement), the applied torques, and an IMU at A13 on chain 1's distal link
+(specific force in the sensor frame, incl. gravity). Measurement arrays are in layout.JOINT_NAMES order.
 """
 from __future__ import annotations
 
@@ -10,14 +14,13 @@ import dataclasses
 import math
 
 import numpy as np
-from fivebar_msgs_py.layout import JOINT_NAMES
 
-from .dynamics import make_dynamics, rk4_step
-from .kinematics import assembly_mode
+from .dynamics import DEFAULT_BACKEND, make_dynamics, rk4_step
+from .kinematics import assembly_mode, wrap_angle
 from .parameters import FiveBarParameters
 
-#: Order of the five joints in every measurement array (actuated first).
-JOINT_ORDER = JOINT_NAMES
+#: Gaussian samples drawn per generator call.
+NOISE_BLOCK = 4096
 
 
 class CommandError(ValueError):
@@ -45,7 +48,7 @@ def validate_torque_command(command) -> tuple[float, float]:
 
 @dataclasses.dataclass
 class JointMeasurement:
-    """Encoder readings in :data:`JOINT_ORDER` [rad, rad/s] and applied actuator torques [N m]."""
+    """Encoder readings in layout.JOINT_NAMES order [rad, rad/s] and applied actuator torques [N m]."""
 
     stamp_s: float
     position: np.ndarray
@@ -75,11 +78,28 @@ class PlantTruth:
     assembly_mode: int
 
 
+class GaussianNoise:
+    """Standard normal samples from a generator, drawn in blocks (one generator call per NOISE_BLOCK)."""
+
+    def __init__(self, rng: np.random.Generator):
+        self.rng = rng
+        self._block: list[float] = []
+        self._at = 0
+
+    def draw(self, std: float, size: int) -> list[float]:
+        """``size`` samples of zero mean and standard deviation ``std``."""
+        if self._at + size > len(self._block):
+            self._block, self._at = self.rng.standard_normal(NOISE_BLOCK).tolist(), 0
+        at = self._at
+        self._at = at + size
+        return [v * std for v in self._block[at:at + size]]
+
+
 class FiveBarPlant:
     """Emulated DexTAR-like five-bar: ``step(command)`` advances one control period."""
 
     def __init__(self, params: FiveBarParameters, start_position_m=(0.0, 0.15), *,
-                 control_period_s: float = 1e-3, substeps: int = 2, backend: str = "pinocchio",
+                 control_period_s: float = 1e-3, substeps: int = 2, backend: str = DEFAULT_BACKEND,
                  start_velocity_mps=(0.0, 0.0)):
         if not (math.isfinite(control_period_s) and control_period_s > 0.0):
             raise ValueError(f"control_period_s must be a positive number, got {control_period_s!r}")
@@ -93,8 +113,11 @@ class FiveBarPlant:
         self.step_count = 0
         self.applied = (0.0, 0.0)
         self.saturated_steps = 0
-        self.rng = np.random.default_rng(params.seed)
-        self._noise, self._noise_at = np.empty(0), 0
+        self.sensor_noise = GaussianNoise(np.random.default_rng(params.seed))
+        self.drive_noise = GaussianNoise(np.random.default_rng((params.seed, 1)))   # an independent stream
+        self._velocity_from_encoders = params.velocity_measurement == "encoder_difference"
+        self._reading: tuple[int, list[float]] | None = None           # (step, encoder positions)
+        self._previous_reading: tuple[int, list[float]] | None = None
         self._ydd = self.dyn.acceleration(self.y, self.applied)
 
     @property
@@ -110,6 +133,10 @@ class FiveBarPlant:
         """Apply a torque command [N m] (q11, q21) for one control period. Invalid commands raise."""
         tau, saturated = self.saturate(validate_torque_command(command))
         self.saturated_steps += saturated
+        noise_std = self.params.torque_noise_std_Nm
+        if noise_std[0] > 0.0 or noise_std[1] > 0.0:
+            n1, n2 = self.drive_noise.draw(1.0, 2)
+            tau = self.saturate((tau[0] + noise_std[0] * n1, tau[1] + noise_std[1] * n2))[0]
         h = self.dt / self.substeps
         y = self.y
         for _ in range(self.substeps):
@@ -124,38 +151,49 @@ class FiveBarPlant:
         pos, vel, x, xd, xdd = self.dyn.joints(self.y, self._ydd)
         return PlantTruth(self.time_s, pos, vel, x, xd, xdd, assembly_mode(pos[4]))
 
-    def _normal(self, std: float, size: int) -> np.ndarray:
-        """Gaussian noise drawn from a pre-filled block (one generator call per 4096 samples)."""
-        if self._noise_at + size > self._noise.size:
-            self._noise, self._noise_at = self.rng.standard_normal(4096), 0
-        out = self._noise[self._noise_at:self._noise_at + size] * std
-        self._noise_at += size
-        return out
-
-    def _quantise(self, values: list, resolution: float, noise_std: float) -> np.ndarray:
+    def _quantise(self, values, resolution: float, noise_std: float) -> list[float]:
         if noise_std > 0.0:
-            noise = self._normal(noise_std, len(values))
-            values = [v + n for v, n in zip(values, noise.tolist())]
+            values = [v + n for v, n in zip(values, self.sensor_noise.draw(noise_std, len(values)))]
         if resolution > 0.0:
-            values = [round(v / resolution) * resolution for v in values]
-        return np.array(values)
+            return [round(v / resolution) * resolution for v in values]
+        return list(values)
+
+    def _encoder_difference(self, position: list[float]) -> list[float]:
+        """(reading_k - reading_j) / ((k - j) dt) with j the last earlier sample read, angles wrapped;
+        zero before any earlier reading."""
+        if self._reading is not None and self._reading[0] != self.step_count:
+            self._previous_reading = self._reading
+        self._reading = (self.step_count, position)
+        if self._previous_reading is None:
+            return [0.0] * len(position)
+        step, previous = self._previous_reading
+        elapsed = (self.step_count - step) * self.dt
+        out = []
+        for a, b in zip(position, previous):
+            d = a - b
+            out.append((d if -math.pi <= d <= math.pi else wrap_angle(d)) / elapsed)
+        return out
 
     def measure(self) -> tuple[JointMeasurement, ImuMeasurement]:
         """Sensor readings at the current time (one encoder/IMU sample)."""
         p = self.params
         pos, vel, _, _, xdd = self.dyn.joints(self.y, self._ydd)
-        joints = JointMeasurement(
-            self.time_s,
-            self._quantise(pos, p.encoder_resolution_rad, p.joint_position_noise_std_rad),
-            self._quantise(vel, p.velocity_resolution_rad_s, p.joint_velocity_noise_std_rad_s),
-            np.array(self.applied))
+        position = self._quantise(pos, p.encoder_resolution_rad, p.joint_position_noise_std_rad)
+        if self._velocity_from_encoders:
+            velocity = self._encoder_difference(position)
+        else:
+            velocity = self._quantise(vel, p.velocity_resolution_rad_s, p.joint_velocity_noise_std_rad_s)
+        joints = JointMeasurement(self.time_s, np.array(position), np.array(velocity), np.array(self.applied))
         # IMU at A13 on chain 1's distal link: frame rotated by theta1 = q11 + q12 about z
         theta, omega = pos[0] + pos[2], vel[0] + vel[2]
         c, s = math.cos(theta), math.sin(theta)
-        accel = np.array([c * xdd[0] + s * xdd[1], -s * xdd[0] + c * xdd[1], p.gravity_mps2])
-        gyro = np.array([0.0, 0.0, omega])
+        ax, ay, az = c * xdd[0] + s * xdd[1], -s * xdd[0] + c * xdd[1], p.gravity_mps2
+        gx = gy = 0.0
         if p.imu_accel_noise_std_mps2 > 0.0:
-            accel += self._normal(p.imu_accel_noise_std_mps2, 3)
+            n = self.sensor_noise.draw(p.imu_accel_noise_std_mps2, 3)
+            ax, ay, az = ax + n[0], ay + n[1], az + n[2]
+        gz = omega
         if p.imu_gyro_noise_std_rad_s > 0.0:
-            gyro += self._normal(p.imu_gyro_noise_std_rad_s, 3)
-        return joints, ImuMeasurement(self.time_s, accel, gyro)
+            n = self.sensor_noise.draw(p.imu_gyro_noise_std_rad_s, 3)
+            gx, gy, gz = gx + n[0], gy + n[1], gz + n[2]
+        return joints, ImuMeasurement(self.time_s, np.array((ax, ay, az)), np.array((gx, gy, gz)))

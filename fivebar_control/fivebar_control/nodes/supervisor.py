@@ -10,7 +10,6 @@ from __future__ import annotations
 from fivebar_msgs_py import layout, qos, wire
 from fivebar_msgs_py.convert import MessageError, command_fields
 from fivebar_msgs_py.node_tools import declare_parameters, run_nodes
-from fivebar_sim.kinematics import inverse_condition_2x2
 from std_msgs.msg import Float64MultiArray
 
 from ..model import ControlModel
@@ -23,7 +22,7 @@ class SupervisorNode(SampleJoinNode):
         super().__init__("supervisor", ("state", "ctc", "vc"), **kwargs)
         scenario = node_scenario(declare_parameters(self, (SCENARIO_PARAMETER,)))
         self.model = ControlModel(scenario.model_params)
-        self.supervisor = Supervisor(scenario.gains.epsilon)
+        self.supervisor = Supervisor(scenario.gains.epsilon, scenario.controller)
         self.ctc_only = scenario.controller == "ctc"
         if self.ctc_only:
             self.join = StampJoin(("state", "ctc"))
@@ -45,8 +44,7 @@ class SupervisorNode(SampleJoinNode):
     def on_sample(self, stamp: int, parts: dict) -> None:
         position, velocity = parts["state"]
         t = self.model.terms(self.model.state(position, velocity))
-        r = inverse_condition_2x2(t.a11, t.a12, t.a21, t.a22)
-        sigma = 0.0 if self.ctc_only else self.supervisor.weight(r)
+        r, sigma = self.supervisor.assess(t)
         self.pub_status.publish(wire.encode_supervisor(r, sigma, stamp))
         try:
             torque = blend(sigma, parts.get("vc", (0.0, 0.0)), parts["ctc"])

@@ -16,13 +16,18 @@ dynamics:
   coulomb_friction_Nm: [2.0e-3, 2.0e-3]
   coulomb_velocity_scale_rad_s: 0.01
   gravity_mps2: 9.81                              # along -z; the mechanism moves in the horizontal plane
+  # plant only, unknown to every controller model: friction added to f above in the plant truth
+  unmodelled_viscous_friction_Nms_per_rad: [0.0, 0.0]
+  unmodelled_coulomb_friction_Nm: [0.0, 0.0]
 actuators:
   torque_limit_Nm: [2.0, 2.0]
+  torque_noise_std_Nm: [0.0, 0.0]   # drive noise: white, zero mean, added to each period's torque
 sensors:
   encoder_resolution_rad: 5.992e-6        # 2**20 counts per revolution
   velocity_resolution_rad_s: 1.0e-4
   joint_position_noise_std_rad: 0.0
   joint_velocity_noise_std_rad_s: 0.0
+  velocity_measurement: direct            # or encoder_difference: (position_k - position_k-1) / period
   imu_accel_noise_std_mps2: 0.02
   imu_gyro_noise_std_rad_s: 1.0e-3
   seed: 0
