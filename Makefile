@@ -7,6 +7,9 @@ STAMP  := $(VENV)/.installed
 # DDS stays on this machine, on a private domain.
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export ROS_DOMAIN_ID ?= 61
+# Fast DDS transports on loopback and shared memory only (fivebar_msgs_py/fivebar_msgs_py/dds/loopback.xml)
+export FASTRTPS_DEFAULT_PROFILES_FILE ?= $(CURDIR)/fivebar_msgs_py/fivebar_msgs_py/dds/loopback.xml
+export FASTDDS_DEFAULT_PROFILES_FILE ?= $(FASTRTPS_DEFAULT_PROFILES_FILE)
 
 PACKAGES := fivebar_msgs_py fivebar_sim fivebar_control
 
@@ -24,7 +27,7 @@ run: $(STAMP)
 	$(BIN)/fivebar cell --scenario paper --mode lockstep
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q tests
+	$(BIN)/python -m pytest -q tests $(foreach p,$(PACKAGES),$(p)/test)
 
 bench: $(STAMP)
 	for b in bench/bench_*.py; do $(BIN)/python $$b || exit 1; done

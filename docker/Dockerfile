@@ -5,28 +5,31 @@ FROM ros:jazzy-ros-base
 SHELL ["/bin/bash", "-o", "pipefail", "-c"]
 ENV DEBIAN_FRONTEND=noninteractive
 
-# ROS-side run-time dependencies from apt: Pinocchio (built against the system numpy), the message
-# packages the cell uses, numpy/scipy/yaml, colcon for the workspace build.
+# The packages' manifests first: rosdep installs from apt what their package.xml files declare
+# (Pinocchio, the message and launch packages, numpy/yaml/matplotlib); this layer is rebuilt only
+# when a package.xml changes. pip and colcon are the image's own tools.
+WORKDIR /opt/fivebar_ws
+COPY fivebar_msgs_py/package.xml src/fivebar_msgs_py/package.xml
+COPY fivebar_sim/package.xml src/fivebar_sim/package.xml
+COPY fivebar_control/package.xml src/fivebar_control/package.xml
 RUN apt-get update && apt-get install -y --no-install-recommends \
-        ros-jazzy-pinocchio \
-        ros-jazzy-sensor-msgs ros-jazzy-std-msgs ros-jazzy-geometry-msgs ros-jazzy-trajectory-msgs \
-        ros-jazzy-rosgraph-msgs ros-jazzy-diagnostic-msgs \
-        python3-numpy python3-scipy python3-yaml python3-pip \
-        python3-colcon-common-extensions \
-    && rm -rf /var/lib/apt/lists/*
+        python3-pip python3-colcon-common-extensions \
+    && rosdep update --rosdistro jazzy \
+    && rosdep install --from-paths src --ignore-src --rosdistro jazzy -y \
+    && rm -rf /var/lib/apt/lists/* /root/.ros/rosdep
 
-# Python packages that ROS apt does not have (the MCAP writer and readers), pinned as in
-# requirements.txt. The constraints keep pip from replacing the apt numpy that Pinocchio and rclpy
-# were built against, or lifting setuptools past 80.
+# Python packages that have no rosdep key (the MCAP writer and readers), pinned as in
+# requirements.txt: ros2_ws/pip-requirements.txt. The constraints keep pip from replacing the apt
+# numpy that Pinocchio and rclpy were built against, or lifting setuptools past 80.
+COPY ros2_ws/pip-requirements.txt /tmp/pip-requirements.txt
 RUN python3 -c 'import numpy; print(f"numpy=={numpy.__version__}")' > /tmp/constraints.txt \
     && echo 'setuptools<80' >> /tmp/constraints.txt \
     && pip3 install --no-cache-dir --break-system-packages -c /tmp/constraints.txt \
-        mcap==1.6.0 mcap-ros2-support==0.6.0 rosbags==0.11.9 \
-    && rm /tmp/constraints.txt
+        -r /tmp/pip-requirements.txt \
+    && rm /tmp/constraints.txt /tmp/pip-requirements.txt
 
 # The workspace: the three ament_python packages, built by colcon (a normal install: the image
 # does not need to follow source edits).
-WORKDIR /opt/fivebar_ws
 COPY fivebar_msgs_py src/fivebar_msgs_py
 COPY fivebar_sim src/fivebar_sim
 COPY fivebar_control src/fivebar_control

@@ -6,6 +6,12 @@
 # /bags/cell.mcap into the named volume "bags".
 name: fivebar-cell
 
+# A control node that dies is restarted (Docker backs off, doubling from 100 ms); meanwhile the plant's
+# watchdog zeroes the torque. Plant and recorder are not restarted: a new plant would restart the physics,
+# a new recorder would refuse the existing bag.
+x-restart: &restart
+  restart: on-failure:5
+
 x-cell: &cell
   build:
     context: ..
@@ -23,6 +29,8 @@ x-cell: &cell
   environment:
     ROS_DOMAIN_ID: ${ROS_DOMAIN_ID:-65}
     ROS_AUTOMATIC_DISCOVERY_RANGE: LOCALHOST
+    # Fast DDS transports on loopback and shared memory only (the source tree is in the image)
+    FASTRTPS_DEFAULT_PROFILES_FILE: /opt/fivebar_ws/src/fivebar_msgs_py/fivebar_msgs_py/dds/loopback.xml
     PYTHONUNBUFFERED: "1"
 
 services:
@@ -32,25 +40,25 @@ services:
               "--ros-args", "-r", "__node:=plant", "--params-file", "/opt/fivebar_ws/params/${FIVEBAR_SCENARIO:-paper}-${FIVEBAR_MODE:-lockstep}.yaml"]
 
   trajectory_generator:
-    <<: *cell
+    <<: [*cell, *restart]
     command: ["ros2", "run", "fivebar_control", "trajectory_generator",
               "--ros-args", "-r", "__node:=trajectory_generator", "--params-file", "/opt/fivebar_ws/params/${FIVEBAR_SCENARIO:-paper}-${FIVEBAR_MODE:-lockstep}.yaml",
               "-p", "use_sim_time:=${FIVEBAR_USE_SIM_TIME:-true}"]
 
   supervisor:
-    <<: *cell
+    <<: [*cell, *restart]
     command: ["ros2", "run", "fivebar_control", "supervisor",
               "--ros-args", "-r", "__node:=supervisor", "--params-file", "/opt/fivebar_ws/params/${FIVEBAR_SCENARIO:-paper}-${FIVEBAR_MODE:-lockstep}.yaml",
               "-p", "use_sim_time:=${FIVEBAR_USE_SIM_TIME:-true}"]
 
   ctc_controller:
-    <<: *cell
+    <<: [*cell, *restart]
     command: ["ros2", "run", "fivebar_control", "ctc_controller",
               "--ros-args", "-r", "__node:=ctc_controller", "--params-file", "/opt/fivebar_ws/params/${FIVEBAR_SCENARIO:-paper}-${FIVEBAR_MODE:-lockstep}.yaml",
               "-p", "use_sim_time:=${FIVEBAR_USE_SIM_TIME:-true}"]
 
   vc_controller:
-    <<: *cell
+    <<: [*cell, *restart]
     command: ["ros2", "run", "fivebar_control", "vc_controller",
               "--ros-args", "-r", "__node:=vc_controller", "--params-file", "/opt/fivebar_ws/params/${FIVEBAR_SCENARIO:-paper}-${FIVEBAR_MODE:-lockstep}.yaml",
               "-p", "use_sim_time:=${FIVEBAR_USE_SIM_TIME:-true}"]

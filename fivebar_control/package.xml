@@ -7,12 +7,12 @@
   <maintainer email="fivebar-cell@example.com">fivebar-cell developers</maintainer>
   <license>Apache-2.0</license>
 
-  <!-- every import is declared (test/test_fivebar_control_package.py); mcap, lz4 and zstandard have
-       no rosdep key: pip, from ros2_ws/pip-requirements.txt (ros2_ws/README.md) -->
+  <!-- every import is declared (test/test_fivebar_control_package.py); mcap, lz4, zstandard, dask and
+       pyarrow have no rosdep key: pip, from ros2_ws/pip-requirements.txt (ros2_ws/README.md) -->
   <exec_depend>fivebar_msgs_py</exec_depend>
   <exec_depend>fivebar_sim</exec_depend>
   <exec_depend>rclpy</exec_depend>
-  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
@@ -25,6 +25,7 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -7,6 +7,9 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 # a private domain per test run (0 is everybody's default); 1..100 keeps ports in the valid range
 os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
 os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+# Fast DDS transports on loopback and shared memory only (before any participant exists)
+from fivebar_msgs_py.dds import profile_environment  # noqa: E402  (pure Python, no ROS import)
+os.environ.update(profile_environment())
 
 
 import pytest  # noqa: E402  (after the environment is set)

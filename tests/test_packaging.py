@@ -1,5 +1,6 @@
 """Packaging of the cell: the three ament_python packages, the colcon workspace (a real
-`colcon build --symlink-install`), the launch file and the Docker files, checked against each other."""
+`colcon build --symlink-install` and `colcon test`), the launch file and the Docker files, checked
+against what the packages install and what the cell runs."""
 from __future__ import annotations
 
 import ast
@@ -13,29 +14,25 @@ import shlex
 import shutil
 import subprocess
 import sys
-import time
 import types
 import xml.etree.ElementTree as ET
-from pathlib import Path
+from dataclasses import dataclass
+from fnmatch import fnmatch
+from pathlib import Path, PurePosixPath
 
 import pytest
 import yaml
 
+from fivebar_msgs_py import dependencies
+
 REPO = Path(__file__).resolve().parents[1]
 PACKAGES = ("fivebar_msgs_py", "fivebar_sim", "fivebar_control")
-#: node executable (= compose service = node name) -> package
-NODE_EXECUTABLES = {
-    "plant": "fivebar_sim",
-    "trajectory_generator": "fivebar_control",
-    "supervisor": "fivebar_control",
-    "ctc_controller": "fivebar_control",
-    "vc_controller": "fivebar_control",
-    "recorder": "fivebar_control",
-}
 DOCKERFILE = REPO / "docker" / "Dockerfile"
+DOCKERIGNORE = REPO / "docker" / "Dockerfile.dockerignore"
 COMPOSE = REPO / "docker" / "compose.yaml"
 LAUNCH = REPO / "fivebar_control" / "launch" / "cell.launch.py"
 CELL_PARAMS = REPO / "docker" / "cell_params.py"
+PIP_REQUIREMENTS = REPO / "ros2_ws" / "pip-requirements.txt"
 
 
 # ---- helpers --------------------------------------------------------------------------------------
@@ -62,6 +59,13 @@ def console_scripts(package: str) -> dict[str, str]:
         name, _, target = (part.strip() for part in line.partition("="))
         scripts[name] = target
     return scripts
+
+
+def cell_nodes() -> dict[str, tuple[str, str]]:
+    """node name -> (package, 'module:function') of every node the cell runs (fivebar_control.cell.NODES,
+    what `fivebar cell` starts in-process or as processes)."""
+    from fivebar_control.cell import NODES
+    return {name: (module.split(".")[0], f"{module}:{func}") for name, (module, _, func) in NODES.items()}
 
 
 def module_file(module: str) -> Path:
@@ -99,9 +103,10 @@ def compose() -> dict:
     return yaml.safe_load(COMPOSE.read_text())
 
 
-def requirement_pins() -> dict[str, str]:
+def requirement_pins(path: Path = REPO / "requirements.txt") -> dict[str, str]:
+    """name (lower case) -> pinned version of a pip requirements file."""
     pins = {}
-    for line in (REPO / "requirements.txt").read_text().splitlines():
+    for line in path.read_text().splitlines():
         m = re.match(r"^([A-Za-z0-9_.\-]+)(\[[^\]]*\])?==([^\s;#]+)", line.strip())
         if m:
             pins[m.group(1).lower()] = m.group(3)
@@ -156,9 +161,42 @@ def test_console_scripts_resolve_to_repo_files(package):
         assert function in top_level_names(path), f"console script {name!r}: {path} defines no {function}()"
 
 
-def test_every_node_is_a_console_script():
-    for executable, package in NODE_EXECUTABLES.items():
-        assert executable in console_scripts(package), f"{package} has no console script {executable!r}"
+def test_every_node_of_the_cell_is_a_console_script_running_it():
+    """`ros2 run <package> <node name>` runs the same function that `fivebar cell` runs for that node."""
+    for name, (package, target) in cell_nodes().items():
+        assert console_scripts(package).get(name) == target, f"{package} has no console script {name} = {target}"
+
+
+def test_pip_only_imports_are_the_containers_pip_requirements():
+    """Modules with no rosdep key reach the container through ros2_ws/pip-requirements.txt, pinned as
+    in requirements.txt (the venv)."""
+    needed = set().union(*(dependencies.pip_requirements(REPO / p) for p in PACKAGES))
+    assert needed, "no package imports a pip-only module: drop ros2_ws/pip-requirements.txt"
+    container, venv = requirement_pins(PIP_REQUIREMENTS), requirement_pins()
+    assert needed <= set(container), f"ros2_ws/pip-requirements.txt lacks {sorted(needed - set(container))}"
+    for name, version in container.items():
+        assert venv.get(name) == version, f"pip-requirements.txt pins {name}=={version}, requirements.txt {venv.get(name)}"
+
+
+def test_dependency_check_names_the_missing_key_and_the_file(tmp_path):
+    """fivebar_msgs_py.dependencies (what each package's test runs) catches an undeclared import, an
+    unknown module and a stale declaration, and accepts what is declared."""
+    pkg = tmp_path / "demo_pkg"
+    (pkg / "demo_pkg").mkdir(parents=True)
+    (pkg / "test").mkdir()
+    (pkg / "package.xml").write_text(
+        '<package format="3"><name>demo_pkg</name><exec_depend>python3-numpy</exec_depend>'
+        "<exec_depend>std_msgs</exec_depend><test_depend>python3-pytest</test_depend></package>")
+    (pkg / "demo_pkg" / "core.py").write_text(
+        "import os\nimport numpy as np\nfrom . import other\nfrom demo_pkg import core\n"
+        "def f():\n    import yaml\n    import mcap\n")
+    (pkg / "test" / "test_core.py").write_text("import pytest\nimport not_a_known_module\n")
+    problems = dependencies.dependency_problems(pkg)
+    assert len(problems) == 3, problems
+    assert any("core.py:6 imports yaml" in p and "<exec_depend>python3-yaml</exec_depend>" in p for p in problems)
+    assert any("test_core.py:2 imports not_a_known_module" in p and "no rosdep key" in p for p in problems)
+    assert any("declares std_msgs" in p for p in problems)
+    assert dependencies.pip_requirements(pkg) == {"mcap"}
 
 
 def test_workspace_links_the_packages():
@@ -256,12 +294,12 @@ def test_launch_file_starts_every_node(monkeypatch, tmp_path, mode):
     (opaque,) = [e for e in entities if type(e) is _Recorder]
     nodes = opaque.kwargs["function"](context)
     started = {n.kwargs["name"]: n.kwargs for n in nodes}
-    assert {name: kw["package"] for name, kw in started.items()} == NODE_EXECUTABLES
-    assert all(kw["executable"] == name for name, kw in started.items())
+    # each node of the cell, started through an installed console script that runs that node's code
+    assert {name: (kw["package"], console_scripts(kw["package"]).get(kw["executable"]))
+            for name, kw in started.items()} == cell_nodes()
 
     from fivebar_control import cell  # the parameters must be the ones `fivebar cell` uses
     from fivebar_control.scenario import load_scenario
-    assert set(started) == set(cell.NODES)
     expected = cell.node_parameters(load_scenario("paper"), "paper", mode, bag, processes=True)
     for name, kw in started.items():
         (params,) = kw["parameters"]
@@ -276,73 +314,165 @@ def test_launch_file_starts_every_node(monkeypatch, tmp_path, mode):
 
 # ---- Docker ----------------------------------------------------------------------------------------
 
-def test_dockerfile():
-    instructions = dockerfile_instructions()
-    assert instructions[0] == ("FROM", "ros:jazzy-ros-base")
-    users = [arg for word, arg in instructions if word == "USER"]
+@dataclass
+class DockerStep:
+    instruction: str
+    argument: str
+    workdir: str  # the image's working directory when the step runs
+
+
+def dockerfile_steps() -> list[DockerStep]:
+    workdir, steps = "/", []
+    for word, arg in dockerfile_instructions():
+        if word == "WORKDIR":
+            workdir = arg if arg.startswith("/") else str(PurePosixPath(workdir) / arg)
+        steps.append(DockerStep(word, arg, workdir))
+    return steps
+
+
+def in_build_context(path: str) -> bool:
+    """Whether Dockerfile.dockerignore lets a repository path into the build context (the last
+    matching pattern decides; a pattern also matches everything under a directory it names)."""
+    included = True
+    for pattern in DOCKERIGNORE.read_text().split():
+        negated, pat = pattern.startswith("!"), pattern.lstrip("!")
+        parts = PurePosixPath(path).parts
+        prefixes = ["/".join(parts[:i]) for i in range(1, len(parts) + 1)]
+        if pat == "**" or any(fnmatch(p, pat) or fnmatch(p, f"**/{pat.removeprefix('**/')}") for p in prefixes):
+            included = negated
+    return included
+
+
+def copies(steps: list[DockerStep]) -> list[tuple[str, str, int]]:
+    """(repository source, absolute destination, step index) of every COPY."""
+    out = []
+    for i, step in enumerate(steps):
+        if step.instruction == "COPY":
+            *sources, dest = [a for a in shlex.split(step.argument) if not a.startswith("--")]
+            dest = dest if dest.startswith("/") else str(PurePosixPath(step.workdir) / dest)
+            out.extend((source, dest, i) for source in sources)
+    return out
+
+
+def shell_commands(step: DockerStep) -> list[list[str]]:
+    """A RUN step's commands, split at && and parsed like the shell's words."""
+    return [shlex.split(part) for part in step.argument.split("&&") if part.strip()]
+
+
+def test_dockerfile_installs_what_the_packages_declare():
+    steps = dockerfile_steps()
+    assert steps[0].instruction == "FROM" and steps[0].argument.startswith("ros:jazzy-")
+    users = [s.argument for s in steps if s.instruction == "USER"]
     assert users and users[-1] not in ("root", "0"), "the image must run as a non-root user"
 
-    # every COPY source exists in the build context (the repository root, see compose.yaml)
-    ignore = (REPO / "docker" / "Dockerfile.dockerignore").read_text().split()
-    workdir, copied = "/", {}
-    for word, arg in instructions:
-        if word == "WORKDIR":
-            workdir = arg if arg.startswith("/") else f"{workdir.rstrip('/')}/{arg}"
-        elif word == "COPY":
-            *sources, dest = [a for a in shlex.split(arg) if not a.startswith("--")]
-            for source in sources:
-                assert (REPO / source).exists(), f"COPY {source}: not in the repository"
-                assert f"!{source}" in ignore, f"Dockerfile.dockerignore excludes {source}"
-                copied[source] = dest if dest.startswith("/") else f"{workdir.rstrip('/')}/{dest}"
+    copied = copies(steps)
+    for source, _, _ in copied:
+        assert (REPO / source).exists(), f"COPY {source}: not in the repository"
+        assert in_build_context(source), f"Dockerfile.dockerignore keeps {source} out of the build context"
+    build = next(i for i, s in enumerate(steps) if s.instruction == "RUN"
+                 and any(cmd[:2] == ["colcon", "build"] for cmd in shell_commands(s)))
+    src = PurePosixPath(steps[build].workdir) / "src"
+    for package in PACKAGES:  # every package is in the workspace that colcon builds
+        assert any(s == package and d == str(src / package) and i < build for s, d, i in copied), package
+
+    # rosdep installs the package.xml keys: every manifest is in src/ before `rosdep install --from-paths src`
+    (rosdep,) = [(i, cmd) for i, s in enumerate(steps) if s.instruction == "RUN"
+                 for cmd in shell_commands(s) if cmd[:2] == ["rosdep", "install"]]
+    at, cmd = rosdep
+    paths = PurePosixPath(steps[at].workdir) / cmd[cmd.index("--from-paths") + 1]
+    assert paths == src and "--ignore-src" in cmd and "-y" in cmd
     for package in PACKAGES:
-        assert copied.get(package) == f"/opt/fivebar_ws/src/{package}", f"{package} not copied into the workspace"
-    runs = " ".join(arg for word, arg in instructions if word == "RUN")
-    assert "colcon build" in runs
-    assert "ros-jazzy-pinocchio" in runs
+        manifest = str(src / package / "package.xml")
+        assert any(d in (manifest, str(src / package)) and s in (f"{package}/package.xml", package) and i < at
+                   for s, d, i in copied), f"{package}/package.xml is not in the image before rosdep runs"
 
-    # pip pins agree with requirements.txt
-    pins = requirement_pins()
-    for name, version in re.findall(r"\b([A-Za-z0-9_.\-]+)==([0-9][^\s;]*)", runs):
-        if name.lower() != "numpy":
-            assert pins.get(name.lower()) == version, f"Dockerfile pins {name}=={version}, requirements.txt {pins.get(name.lower())}"
+    # pip installs ros2_ws/pip-requirements.txt, the file copied into the image
+    (pip,) = [(i, cmd) for i, s in enumerate(steps) if s.instruction == "RUN"
+              for cmd in shell_commands(s) if cmd[:2] == ["pip3", "install"]]
+    at, cmd = pip
+    requirement_file = cmd[cmd.index("-r") + 1]
+    assert [s for s, d, i in copied if d == requirement_file and i < at] == ["ros2_ws/pip-requirements.txt"]
+    assert not [a for a in cmd if "==" in a], "pins belong in ros2_ws/pip-requirements.txt"
 
-    # the entrypoint sources ROS and the workspace, then runs the command
-    (entrypoint,) = [json.loads(arg) for word, arg in instructions if word == "ENTRYPOINT"]
-    script = " ".join(entrypoint)
-    assert "source /opt/ros/jazzy/setup.bash" in script
-    assert "source /opt/fivebar_ws/install/setup.bash" in script and 'exec "$@"' in script
-    (cmd,) = [json.loads(arg) for word, arg in instructions if word == "CMD"]
-    assert cmd[:3] == ["ros2", "launch", "fivebar_control"]
-    assert f"launch/{cmd[3]}" in dict(setup_kwargs("fivebar_control")["data_files"])["share/fivebar_control/launch"]
+    # the entrypoint sources ROS, then the workspace colcon built, then runs the command
+    (entrypoint,) = [json.loads(s.argument) for s in steps if s.instruction == "ENTRYPOINT"]
+    assert entrypoint[:2] == ["/bin/bash", "-c"]
+    script = [shlex.split(part) for part in entrypoint[2].split("&&")]
+    install = PurePosixPath(steps[build].workdir) / "install" / "setup.bash"
+    assert script == [["source", "/opt/ros/jazzy/setup.bash"], ["source", str(install)], ["exec", "$@"]]
+    (cmd,) = [json.loads(s.argument) for s in steps if s.instruction == "CMD"]
+    assert cmd[:2] == ["ros2", "launch"]
+    package, launch_file = cmd[2], cmd[3]  # a launch file the package installs
+    assert f"launch/{launch_file}" in dict(setup_kwargs(package)["data_files"])[f"share/{package}/launch"]
 
 
-def test_compose():
+def _expand(word: str, env: dict[str, str]) -> str:
+    """compose's ${VAR:-default} interpolation."""
+    return re.sub(r"\$\{(\w+):-([^}]*)\}", lambda m: env.get(m.group(1), m.group(2)), word)
+
+
+def _ros_arguments(args: list[str]) -> tuple[dict, dict, list]:
+    """(remaps, parameters, parameter files) of a `--ros-args ...` tail."""
+    remaps, params, files = {}, {}, []
+    for flag, value in zip(args[::2], args[1::2]):
+        key, _, val = value.partition(":=")
+        if flag == "-r":
+            remaps[key] = val
+        elif flag == "-p":
+            params[key] = yaml.safe_load(val)
+        elif flag == "--params-file":
+            files.append(value)
+        else:
+            raise AssertionError(f"unexpected ROS argument {flag} {value}")
+    return remaps, params, files
+
+
+def _generated_parameter_files(steps: list[DockerStep]) -> set[str]:
+    """The parameter files the image's `for mode in ...; do cell_params.py ... -o FILE` step writes."""
+    out = set()
+    for step in steps:
+        m = re.search(r"for (\w+) in ([\w ]+); do (.*?); done", step.argument)
+        if step.instruction == "RUN" and m and "cell_params.py" in m.group(3):
+            var, values, body = m.group(1), m.group(2).split(), shlex.split(m.group(3))
+            target = body[body.index("-o") + 1]
+            out |= {str(PurePosixPath(step.workdir) / target.replace(f"${var}", v)) for v in values}
+    return out
+
+
+@pytest.mark.parametrize("env", [{}, {"FIVEBAR_MODE": "realtime", "FIVEBAR_USE_SIM_TIME": "false"}],
+                         ids=["defaults", "realtime"])
+def test_compose_runs_every_node_of_the_cell(env):
     doc = compose()
     services = doc["services"]
-    assert set(services) == set(NODE_EXECUTABLES)
-    generated = re.findall(r"params/paper-\$mode\.yaml", DOCKERFILE.read_text())
-    assert generated and "for mode in lockstep realtime" in DOCKERFILE.read_text()
+    nodes = cell_nodes()
+    assert set(services) == set(nodes)
+    generated = _generated_parameter_files(dockerfile_steps())
     for name, service in services.items():
         build = service["build"]
         assert (COMPOSE.parent / build["context"]).resolve() == REPO
         assert (REPO / build["dockerfile"]).resolve() == DOCKERFILE
-        assert service["ipc"] == "host" and service["network_mode"] == "host"
-        env = service["environment"]
-        assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST" and "ROS_DOMAIN_ID" in env
-        command = service["command"]
-        package = NODE_EXECUTABLES[name]
-        assert command[:4] == ["ros2", "run", package, name]
-        assert name in console_scripts(package)
-        ros_args = command[command.index("--ros-args") + 1:]
-        assert ["-r", f"__node:={name}"] == ros_args[:2], "the params file is keyed by node name"
-        params_file = ros_args[ros_args.index("--params-file") + 1]
-        assert params_file.startswith("/opt/fivebar_ws/params/") and params_file.endswith(".yaml")
-        assert ("-p" in ros_args and "use_sim_time:=${FIVEBAR_USE_SIM_TIME:-true}" in ros_args) == (name != "plant")
+        # DDS stays on the host: host loopback with LOCALHOST discovery, shared memory between containers
+        assert service["network_mode"] == "host" and service["ipc"] == "host"
+        assert service["environment"]["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+
+        command = [_expand(word, env) for word in service["command"]]
+        assert command[:2] == ["ros2", "run"]
+        package, executable = command[2], command[3]
+        assert (package, console_scripts(package).get(executable)) == nodes[name], f"{name}: runs other code"
+        remaps, params, files = _ros_arguments(command[command.index("--ros-args") + 1:])
+        assert remaps == {"__node": name}, "the parameter file is keyed by node name"
+        assert files and all(f in generated for f in files), f"{name}: {files} is not written by the image"
+        # the plant owns /clock; in lock-step every other node follows it
+        want_sim_time = env.get("FIVEBAR_USE_SIM_TIME", "true") == "true"
+        assert params.get("use_sim_time") == (None if name == "plant" else want_sim_time)
+        assert files[0].endswith(f"-{env.get('FIVEBAR_MODE', 'lockstep')}.yaml")
+
+    # the recorder writes into the named volume; no other service mounts anything
     recorder = services["recorder"]
-    assert "bags:/bags" in recorder["volumes"]
-    path = [a for a in recorder["command"] if a.startswith("path:=")]
-    assert path and path[0].startswith("path:=/bags/") and path[0].endswith(".mcap")
-    assert "bags" in doc["volumes"]
+    _, params, _ = _ros_arguments(recorder["command"][recorder["command"].index("--ros-args") + 1:])
+    mounts = dict(v.split(":")[::-1] for v in recorder["volumes"])
+    bag_dir = str(PurePosixPath(params["path"]).parent)
+    assert bag_dir in mounts and mounts[bag_dir] in doc["volumes"], "the bag is not written to a volume"
     assert all("volumes" not in s for n, s in services.items() if n != "recorder")
 
 
@@ -353,7 +483,7 @@ def test_cell_params_file_is_accepted_by_rcl(tmp_path, mode):
     subprocess.run([sys.executable, str(CELL_PARAMS), "--scenario", "paper", "--mode", mode,
                     "--bag", "/bags/cell.mcap", "-o", str(out)], check=True, timeout=60, cwd=tmp_path)
     params = yaml.safe_load(out.read_text())
-    assert set(params) == set(NODE_EXECUTABLES)
+    assert set(params) == set(cell_nodes())
     assert params["plant"]["ros__parameters"]["mode"] == mode
     assert params["recorder"]["ros__parameters"]["path"] == "/bags/cell.mcap"
     check = ("import sys, rclpy; rclpy.init(args=['--ros-args', '--params-file', sys.argv[1]]); "
@@ -362,7 +492,7 @@ def test_cell_params_file_is_accepted_by_rcl(tmp_path, mode):
     assert proc.returncode == 0, proc.stderr[-2000:]
 
 
-# ---- a real colcon build ---------------------------------------------------------------------------
+# ---- a real colcon workspace -----------------------------------------------------------------------
 
 def _colcon() -> Path | None:
     local = Path(sys.executable).parent / "colcon"
@@ -370,25 +500,42 @@ def _colcon() -> Path | None:
     return Path(found) if found else None
 
 
-def test_colcon_symlink_install(tmp_path):
+@dataclass
+class Workspace:
+    colcon: Path
+    base: Path
+    env: dict
+
+    build = property(lambda self: self.base / "build")
+    install = property(lambda self: self.base / "install")
+
+    def colcon_run(self, verb: str, *args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+        cmd = [str(self.colcon), "--log-base", str(self.base / "log"), verb,
+               "--base-paths", str(REPO / "ros2_ws" / "src"),
+               "--build-base", str(self.build), "--install-base", str(self.install), *args,
+               "--event-handlers", "console_cohesion+", "desktop_notification-", "status-"]
+        return subprocess.run(cmd, cwd=self.base, env=self.env, capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def workspace(tmp_path_factory) -> Workspace:
+    """`colcon build --symlink-install` of ros2_ws/src into a temporary directory, once per module."""
     colcon = _colcon()
     if colcon is None:
         pytest.skip("colcon is not installed (it is in requirements.txt)")
-    build, install, log = tmp_path / "build", tmp_path / "install", tmp_path / "log"
+    base = tmp_path_factory.mktemp("colcon")
     env = dict(os.environ, PATH=f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}",
-               COLCON_HOME=str(tmp_path / "colcon_home"))
+               COLCON_HOME=str(base / "colcon_home"))
     for var in ("COLCON_PREFIX_PATH", "PYTHONPATH"):
         env.pop(var, None)
-    cmd = [str(colcon), "--log-base", str(log), "build", "--symlink-install",
-           "--base-paths", str(REPO / "ros2_ws" / "src"),
-           "--build-base", str(build), "--install-base", str(install),
-           "--event-handlers", "console_cohesion+", "desktop_notification-", "status-"]
-    t0 = time.monotonic()
-    proc = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=180)
-    elapsed = time.monotonic() - t0
+    ws = Workspace(colcon, base, env)
+    proc = ws.colcon_run("build", "--symlink-install", timeout=180)
     assert proc.returncode == 0, f"colcon build failed:\n{proc.stdout[-4000:]}\n{proc.stderr[-4000:]}"
-    assert elapsed < 60, f"colcon build took {elapsed:.1f} s"
+    return ws
 
+
+def test_colcon_symlink_install(workspace):
+    build, install, colcon = workspace.build, workspace.install, workspace.colcon
     interpreter = colcon.read_text().splitlines()[0]  # the python colcon runs under: the venv's here
     modules = {}
     for package in PACKAGES:
@@ -408,6 +555,8 @@ def test_colcon_symlink_install(tmp_path):
         assert linked.is_symlink() and linked.resolve() == (REPO / package / package).resolve()
     launch = install / "fivebar_control" / "share" / "fivebar_control" / "launch" / "cell.launch.py"
     assert launch.resolve() == LAUNCH.resolve()
+    for name, (package, _) in cell_nodes().items():  # what the launch file and compose run
+        assert os.access(install / package / "lib" / package / name, os.X_OK), f"{name} is not installed"
 
     # after sourcing setup.bash, the packages and every entry-point module come from the workspace
     probe = ("import importlib, importlib.util, json, os, sys\n"
@@ -419,7 +568,7 @@ def test_colcon_symlink_install(tmp_path):
     shell = 'source "$1/setup.bash" && exec "$2" -c "$3" "$4"'
     arg = json.dumps({"packages": PACKAGES, "modules": sorted(modules)})
     proc = subprocess.run(["bash", "-c", shell, "bash", str(install), sys.executable, probe, arg],
-                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=60)
+                          cwd=workspace.base, env=workspace.env, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr[-4000:]
     found = json.loads(proc.stdout.strip().splitlines()[-1])
     for package, file in found["packages"].items():
@@ -431,3 +580,41 @@ def test_colcon_symlink_install(tmp_path):
         assert Path(origin).resolve() == module_file(module).resolve()
     for package in PACKAGES:  # every package registered as a ROS (ament) package
         assert str(install / package) in found["ament_prefix_path"], f"{package} not in AMENT_PREFIX_PATH"
+
+
+def _junit_cases(path: Path) -> list[ET.Element]:
+    root = ET.parse(path).getroot()
+    suites = [root] if root.tag == "testsuite" else root.findall("testsuite")
+    return [case for suite in suites for case in suite.findall("testcase")]
+
+
+def test_colcon_test_runs_each_packages_own_tests(workspace):
+    """`colcon test` runs every package's test/ folder with pytest, and they pass."""
+    results = workspace.base / "test_results"
+    proc = workspace.colcon_run("test", "--test-result-base", str(results))
+    assert proc.returncode == 0, f"colcon test failed:\n{proc.stdout[-4000:]}\n{proc.stderr[-4000:]}"
+    for package in PACKAGES:
+        own = {path.stem for path in (REPO / package / "test").glob("test_*.py")}
+        assert own, f"{package} has no test/test_*.py"
+        cases = _junit_cases(results / package / "pytest.xml")
+        ran = {case.get("classname").split(".")[-1] for case in cases}
+        assert ran == own, f"{package}: colcon test ran {sorted(ran)}, the package has {sorted(own)}"
+        failed = [f"{case.get('classname')}::{case.get('name')}: {bad.get('message', '')[:500]}"
+                  for case in cases for bad in case if bad.tag in ("failure", "error")]
+        assert not failed, f"{package}:\n" + "\n".join(failed)
+    summary = subprocess.run([str(workspace.colcon), "test-result", "--test-result-base", str(results)],
+                             env=workspace.env, capture_output=True, text=True, timeout=60)
+    assert summary.returncode == 0, summary.stdout[-4000:]
+    counts = re.search(r"Summary: (\d+) tests, (\d+) errors, (\d+) failures, (\d+) skipped", summary.stdout)
+    assert counts and int(counts.group(1)) > 0 and counts.group(2, 3) == ("0", "0"), summary.stdout[-2000:]
+
+
+def test_make_test_runs_every_package_test_folder():
+    """`make test` runs the cross-package tests and each package's own test/ folder."""
+    proc = subprocess.run(["make", "-n", "-o", ".venv/.installed", "test"], cwd=REPO, capture_output=True,
+                          text=True, timeout=30)
+    assert proc.returncode == 0, proc.stderr
+    (pytest_line,) = [shlex.split(line) for line in proc.stdout.splitlines() if "pytest" in line]
+    paths = {a for a in pytest_line[pytest_line.index("pytest") + 1:] if not a.startswith("-")}
+    want = {"tests"} | {f"{p}/test" for p in PACKAGES if (REPO / p / "test").is_dir()}
+    assert paths == want

@@ -40,10 +40,13 @@ STATE_SUBSCRIBERS = 5  # trajectory_generator, ctc, vc, supervisor, recorder
 
 
 def ros_environment() -> dict[str, str]:
-    """The environment every process of the cell runs in: DDS on localhost, a non-default domain."""
+    """The environment every process of the cell runs in: DDS on localhost, a non-default domain, and
+    the cell's Fast DDS profile (fivebar_msgs_py.dds: transports on loopback and shared memory only)."""
+    from fivebar_msgs_py.dds import profile_environment
     env = dict(os.environ)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     env.setdefault("ROS_DOMAIN_ID", "61")
+    env.update(profile_environment(env))
     return env
 
 
