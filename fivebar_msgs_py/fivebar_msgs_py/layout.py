@@ -26,6 +26,7 @@ SUPERVISOR_STATUS = "supervisor/status"  # std_msgs/Float64MultiArray, SUPERVISO
 PLANNED_PATH = "planned_path"          # geometry_msgs/PoseArray (latched): waypoints of the plan
 GOAL = "goal"                          # geometry_msgs/PointStamped: a new goal point at run time
 DIAGNOSTICS = "diagnostics"            # diagnostic_msgs/DiagnosticArray: plant loop statistics, faults
+MECHANISM = "mechanism"                # visualization_msgs/MarkerArray in WORLD_FRAME: the drawing (mechanism_publisher)
 
 MESSAGE_TYPES = {
     CLOCK: "rosgraph_msgs/msg/Clock",
@@ -39,6 +40,7 @@ MESSAGE_TYPES = {
     PLANNED_PATH: "geometry_msgs/msg/PoseArray",
     GOAL: "geometry_msgs/msg/PointStamped",
     DIAGNOSTICS: "diagnostic_msgs/msg/DiagnosticArray",
+    MECHANISM: "visualization_msgs/msg/MarkerArray",
 }
 
 # ---- Float64MultiArray layouts (one dimension labelled with the comma-separated field names) -------

@@ -1,0 +1,190 @@
+"""`mechanism_publisher` node: the five-bar as a visualization_msgs/MarkerArray on `mechanism`.
+
+Off the control path: it only listens (the latest ``state_topic`` sample, the latest supervisor/status,
+the latched planned_path; best-effort, depth 1, nothing decoded in the callbacks) and publishes on its
+own timer at ``rate_hz``, only when a new state sample arrived. Every message holds the whole drawing
+(:mod:`fivebar_control.mechanism`), so a bag player showing the last message shows everything:
+
+  ns links          LINE_LIST   the five links, coloured by assembly mode (the base link grey)
+  ns joints         SPHERE_LIST A11, A21 (base colour) and the elbows A12, A22 (assembly-mode colour)
+  ns platform       SPHERE      the platform A13
+  ns planned_path   LINE_STRIP  the plan's waypoints (DELETE until a plan arrives)
+  ns type2_locus    LINE_LIST   the Type 2 locus of the current working mode, in the whole workspace
+  ns free_direction ARROW       t_s from the platform, sigma * l / 2 long (DELETE while sigma = 0)
+
+Frame: layout.WORLD_FRAME ('base': origin midway between A11 and A21, x towards A21, z up), z = 0; the
+header stamp is the state sample's stamp. Parameters: model.* (the geometry), state_topic (a
+sensor_msgs/JointState in layout.JOINT_NAMES order: joint_states, or the state estimator's output),
+rate_hz (changeable at run time).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point, PoseArray
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import ColorRGBA, Float64MultiArray
+from visualization_msgs.msg import Marker, MarkerArray
+
+from fivebar_msgs_py import layout, qos, wire
+from fivebar_msgs_py.convert import MessageError, ns_to_time, planned_path_waypoints
+from fivebar_msgs_py.node_tools import ParameterSpec, declare_parameters, run_nodes
+
+from .. import mechanism as mech
+from .common import MODEL_PARAMETERS, node_model
+
+#: Latest sample only: a slow viewer never holds a publisher of the control loop back.
+LATEST = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+#: Points of the Type 2 locus per message at most (the locus is resampled to this).
+MAX_LOCUS_POINTS = 200
+LINK_WIDTH_M = 0.003
+JOINT_DIAMETER_M = 0.008
+PLATFORM_DIAMETER_M = 0.012
+THIN_LINE_M = 0.0012
+
+PARAMETERS = MODEL_PARAMETERS + (
+    ParameterSpec("state_topic", layout.JOINT_STATES,
+                  "sensor_msgs/JointState topic drawn (layout.JOINT_NAMES order), e.g. the state estimator's",
+                  read_only=True, check=lambda v: None if v.strip() else "must name a topic"),
+    ParameterSpec("rate_hz", 50.0, "publishing rate of the drawing [Hz]", minimum=0.1, maximum=1000.0),
+)
+
+
+def _colour(hex_colour: str, alpha: float = 1.0) -> ColorRGBA:
+    r, g, b = mech.colour_rgb(hex_colour)
+    return ColorRGBA(r=r, g=g, b=b, a=alpha)
+
+
+def _point(xy) -> Point:
+    return Point(x=float(xy[0]), y=float(xy[1]), z=0.0)
+
+
+def locus_segments(polylines, max_points: int = MAX_LOCUS_POINTS) -> list[tuple]:
+    """The polylines as (start, end) pairs for a LINE_LIST, every polyline resampled by one common
+    stride so that all of them together keep at most ``max_points`` points (ends kept)."""
+    total = sum(len(p) for p in polylines)
+    stride = max(1, math.ceil(total / max_points))
+    out = []
+    for p in polylines:
+        idx = np.unique(np.r_[np.arange(0, len(p), stride), len(p) - 1])
+        pts = p[idx]
+        out.extend((tuple(pts[i]), tuple(pts[i + 1])) for i in range(len(pts) - 1))
+    return out
+
+
+def mechanism_markers(frame: mech.MechanismFrame, stamp: Time, locus: list[tuple],
+                      waypoints: list[tuple[float, float]] | None) -> MarkerArray:
+    """The MarkerArray of one frame (see the module docstring for the namespaces)."""
+    def marker(ns: str, kind: int, hex_colour: str, scale: tuple[float, float, float]) -> Marker:
+        m = Marker(ns=ns, id=0, type=kind, action=Marker.ADD, color=_colour(hex_colour), frame_locked=False)
+        m.header.frame_id = layout.WORLD_FRAME
+        m.header.stamp = stamp
+        m.pose.orientation.w = 1.0
+        m.scale.x, m.scale.y, m.scale.z = scale
+        return m
+
+    links = marker("links", Marker.LINE_LIST, frame.colour, (LINK_WIDTH_M, 0.0, 0.0))
+    segments = frame.links()
+    links.points = [_point(p) for seg in segments for p in seg]
+    links.colors = [_colour(mech.BASE_LINK_COLOUR if i == len(segments) - 1 else frame.colour)
+                    for i in range(len(segments)) for _ in range(2)]
+    joints = marker("joints", Marker.SPHERE_LIST, frame.colour, (JOINT_DIAMETER_M,) * 3)
+    joints.points = [_point(p) for p in (*frame.base, *frame.elbows)]
+    joints.colors = [_colour(mech.BASE_JOINT_COLOUR)] * 2 + [_colour(frame.colour)] * 2
+    platform = marker("platform", Marker.SPHERE, mech.PLATFORM_COLOUR, (PLATFORM_DIAMETER_M,) * 3)
+    platform.pose.position = _point(frame.platform)
+    path = marker("planned_path", Marker.LINE_STRIP, mech.PLANNED_PATH_COLOUR, (THIN_LINE_M, 0.0, 0.0))
+    if waypoints:
+        path.points = [_point(p) for p in waypoints]
+    else:
+        path.action = Marker.DELETE
+    locus_marker = marker("type2_locus", Marker.LINE_LIST, mech.LOCUS_COLOUR, (THIN_LINE_M, 0.0, 0.0))
+    locus_marker.points = [_point(p) for seg in locus for p in seg]
+    arrow = marker("free_direction", Marker.ARROW, mech.FREE_DIRECTION_COLOUR, (0.002, 0.005, 0.006))
+    tip = frame.free_arrow_tip()
+    if tip is None:
+        arrow.action = Marker.DELETE
+    else:
+        arrow.points = [_point(frame.platform), _point(tip)]
+    return MarkerArray(markers=[links, joints, platform, path, locus_marker, arrow])
+
+
+class MechanismPublisher(Node):
+    def __init__(self, **kwargs):
+        super().__init__("mechanism_publisher", **kwargs)
+        values = declare_parameters(self, PARAMETERS, on_change=self._on_change)
+        self.view = mech.MechanismView(node_model(self, values))
+        self.rejected = 0
+        self.published = 0
+        self._state: bytes | None = None
+        self._status: bytes | None = None
+        self._waypoints: list | None = None
+        self._locus_key = None
+        self._locus: list[tuple] = []
+        self.pub = self.create_publisher(MarkerArray, layout.MECHANISM, qos.STREAM)
+        self.create_subscription(JointState, values["state_topic"], self._on_state, LATEST, raw=True)
+        self.create_subscription(Float64MultiArray, layout.SUPERVISOR_STATUS, self._on_status, LATEST, raw=True)
+        self.create_subscription(PoseArray, layout.PLANNED_PATH, self._on_plan, qos.LATCHED)
+        self._timer = self.create_timer(1.0 / values["rate_hz"], self._tick)
+
+    def _on_change(self, name: str, value) -> None:
+        if name == "rate_hz":
+            self.destroy_timer(self._timer)
+            self._timer = self.create_timer(1.0 / float(value), self._tick)
+
+    def _on_state(self, data: bytes) -> None:
+        self._state = data
+
+    def _on_status(self, data: bytes) -> None:
+        self._status = data
+
+    def _on_plan(self, msg: PoseArray) -> None:
+        points = planned_path_waypoints(msg)
+        if all(math.isfinite(v) for p in points for v in p):
+            self._waypoints = points
+        else:
+            self._refuse("planned_path", MessageError("non-finite waypoint"))
+
+    def _refuse(self, what: str, exc: Exception) -> None:
+        self.rejected += 1
+        self.get_logger().warning(f"{what} refused: {exc}", throttle_duration_sec=1.0)
+
+    def _sigma(self) -> float:
+        """sigma of the latest supervisor/status (layout.SUPERVISOR_FIELDS), 0 without one."""
+        if self._status is None:
+            return 0.0
+        try:
+            values = wire.decode_array(self._status)
+            sigma = float(values[layout.SUPERVISOR_FIELDS.index("sigma")])
+        except (MessageError, IndexError) as exc:
+            self._refuse("supervisor/status", exc)
+            return 0.0
+        return sigma if math.isfinite(sigma) else 0.0
+
+    def _tick(self) -> None:
+        data, self._state = self._state, None
+        if data is None:
+            return
+        try:
+            stamp, position, _, _ = wire.decode_joint_state(data)
+            frame = self.view.frame(position, self._sigma())
+        except (MessageError, ValueError) as exc:
+            return self._refuse("state sample", exc)
+        if frame.working_mode != self._locus_key:
+            self._locus_key = frame.working_mode
+            self._locus = locus_segments(self.view.locus(frame.working_mode))
+        self.pub.publish(mechanism_markers(frame, ns_to_time(stamp), self._locus, self._waypoints))
+        self.published += 1
+
+
+def main(args=None) -> int:
+    return run_nodes([MechanismPublisher], args)
+
+
+if __name__ == "__main__":
+    import sys
+    sys.exit(main())
