@@ -15,7 +15,8 @@ own timer at ``rate_hz``, only when a new state sample arrived. Every message ho
 Frame: layout.WORLD_FRAME ('base': origin midway between A11 and A21, x towards A21, z up), z = 0; the
 header stamp is the state sample's stamp. Parameters: model.* (the geometry), state_topic (a
 sensor_msgs/JointState in layout.JOINT_NAMES order: joint_states, or the state estimator's output),
-rate_hz (changeable at run time).
+rate_hz (changeable at run time). Inputs it cannot use are refused and counted by its InputGuard
+(reported on `diagnostics`); nothing is published for them.
 """
 from __future__ import annotations
 
@@ -26,13 +27,14 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point, PoseArray
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import ColorRGBA, Float64MultiArray
 from visualization_msgs.msg import Marker, MarkerArray
 
 from fivebar_msgs_py import layout, qos, wire
 from fivebar_msgs_py.convert import MessageError, ns_to_time, planned_path_waypoints
-from fivebar_msgs_py.node_tools import ParameterSpec, declare_parameters, run_nodes
+from fivebar_msgs_py.node_tools import InputGuard, ParameterSpec, declare_parameters, run_nodes
 
 from .. import mechanism as mech
 from .common import MODEL_PARAMETERS, node_model
@@ -118,7 +120,7 @@ class MechanismPublisher(Node):
         super().__init__("mechanism_publisher", **kwargs)
         values = declare_parameters(self, PARAMETERS, on_change=self._on_change)
         self.view = mech.MechanismView(node_model(self, values))
-        self.rejected = 0
+        self.state_topic = values["state_topic"]
         self.published = 0
         self._state: bytes | None = None
         self._status: bytes | None = None
@@ -126,9 +128,10 @@ class MechanismPublisher(Node):
         self._locus_key = None
         self._locus: list[tuple] = []
         self.pub = self.create_publisher(MarkerArray, layout.MECHANISM, qos.STREAM)
-        self.create_subscription(JointState, values["state_topic"], self._on_state, LATEST, raw=True)
-        self.create_subscription(Float64MultiArray, layout.SUPERVISOR_STATUS, self._on_status, LATEST, raw=True)
-        self.create_subscription(PoseArray, layout.PLANNED_PATH, self._on_plan, qos.LATCHED)
+        self.inputs = InputGuard(self)
+        self.inputs.subscribe(JointState, self.state_topic, self._on_state, LATEST)
+        self.inputs.subscribe(Float64MultiArray, layout.SUPERVISOR_STATUS, self._on_status, LATEST)
+        self.inputs.subscribe(PoseArray, layout.PLANNED_PATH, self._on_plan, qos.LATCHED)
         self._timer = self.create_timer(1.0 / values["rate_hz"], self._tick)
 
     def _on_change(self, name: str, value) -> None:
@@ -142,16 +145,11 @@ class MechanismPublisher(Node):
     def _on_status(self, data: bytes) -> None:
         self._status = data
 
-    def _on_plan(self, msg: PoseArray) -> None:
-        points = planned_path_waypoints(msg)
-        if all(math.isfinite(v) for p in points for v in p):
-            self._waypoints = points
-        else:
-            self._refuse("planned_path", MessageError("non-finite waypoint"))
-
-    def _refuse(self, what: str, exc: Exception) -> None:
-        self.rejected += 1
-        self.get_logger().warning(f"{what} refused: {exc}", throttle_duration_sec=1.0)
+    def _on_plan(self, data: bytes) -> None:
+        points = planned_path_waypoints(deserialize_message(data, PoseArray))
+        if not all(math.isfinite(v) for p in points for v in p):
+            raise MessageError(f"planned_path: non-finite waypoint in {points}")
+        self._waypoints = points
 
     def _sigma(self) -> float:
         """sigma of the latest supervisor/status (layout.SUPERVISOR_FIELDS), 0 without one."""
@@ -161,7 +159,8 @@ class MechanismPublisher(Node):
             values = wire.decode_array(self._status)
             sigma = float(values[layout.SUPERVISOR_FIELDS.index("sigma")])
         except (MessageError, IndexError) as exc:
-            self._refuse("supervisor/status", exc)
+            self.inputs.refuse(layout.SUPERVISOR_STATUS, exc)
+            self._status = None
             return 0.0
         return sigma if math.isfinite(sigma) else 0.0
 
@@ -173,7 +172,7 @@ class MechanismPublisher(Node):
             stamp, position, _, _ = wire.decode_joint_state(data)
             frame = self.view.frame(position, self._sigma())
         except (MessageError, ValueError) as exc:
-            return self._refuse("state sample", exc)
+            return self.inputs.refuse(self.state_topic, exc)
         if frame.working_mode != self._locus_key:
             self._locus_key = frame.working_mode
             self._locus = locus_segments(self.view.locus(frame.working_mode))
