@@ -338,7 +338,8 @@ def in_build_context(path: str) -> bool:
         negated, pat = pattern.startswith("!"), pattern.lstrip("!")
         parts = PurePosixPath(path).parts
         prefixes = ["/".join(parts[:i]) for i in range(1, len(parts) + 1)]
-        if pat == "**" or any(fnmatch(p, pat) or fnmatch(p, f"**/{pat.removeprefix('**/')}") for p in prefixes):
+        anywhere = pat.startswith("**/")  # also at the top of the context
+        if pat == "**" or any(fnmatch(p, pat) or (anywhere and fnmatch(p, pat[3:])) for p in prefixes):
             included = negated
     return included
 

@@ -22,9 +22,10 @@ from rclpy.context import Context
 from rclpy.parameter import Parameter
 
 from fivebar_msgs_py import layout
-from fivebar_msgs_py.node_tools import make_executor, spin_until
+from fivebar_msgs_py.node_tools import StopRequest, make_executor, spin_until
 
 from .scenario import Scenario, load_scenario
+from .supervision import ProcessSupervisor, node_command
 
 #: node name -> (module, class, console-script function)
 NODES = {
@@ -36,6 +37,9 @@ NODES = {
     "plant": ("fivebar_sim.plant_node", "PlantNode", "main"),
 }
 MODES = ("lockstep", "realtime")
+#: Nodes a --processes cell restarts when they die (the plant's watchdog holds the robot meanwhile);
+#: a new plant would restart the physics and a new recorder would refuse the existing bag.
+RESTARTABLE = ("trajectory_generator", "ctc_controller", "vc_controller", "supervisor")
 STATE_SUBSCRIBERS = 5  # trajectory_generator, ctc, vc, supervisor, recorder
 
 
@@ -120,20 +124,23 @@ def run_in_process(scenario: Scenario, params: dict[str, dict], mode: str, execu
         plant, recorder = nodes["plant"], nodes["recorder"]
         limit = timeout_s if timeout_s is not None else 60.0 + 100.0 * scenario.duration_s
         t_end = time.monotonic() + limit
-        spin_until(ex, context, lambda: plant.finished or time.monotonic() > t_end, timeout_s=0.01)
-        if not plant.finished:
-            raise TimeoutError(f"the cell did not finish the scenario within {limit:.0f} s "
-                               f"(plant at t = {plant.plant.time_s:.3f} s)")
+        with StopRequest() as stop:
+            spin_until(ex, context, lambda: plant.finished or stop.requested or time.monotonic() > t_end,
+                       timeout_s=0.01)
+            if not plant.finished and not stop.requested:
+                raise TimeoutError(f"the cell did not finish the scenario within {limit:.0f} s "
+                                   f"(plant at t = {plant.plant.time_s:.3f} s)")
         # let the answer to the last sample and the last messages reach the recorder
         counts = recorder.message_counts
-        t_drain = time.monotonic() + 2.0
+        t_drain = time.monotonic() + (0.3 if stop.requested else 2.0)
         spin_until(ex, context, lambda: counts.get(layout.COMMAND, 0) >= counts.get(layout.JOINT_STATES, 0)
                    or time.monotonic() > t_drain, timeout_s=0.01)
         t_settle = time.monotonic() + 0.1
         spin_until(ex, context, lambda: time.monotonic() > t_settle, timeout_s=0.01)
         stats = plant.statistics()
         recorder.close()
-        return stats, dict(recorder.message_counts)
+        return {**stats, **({"interrupted_by": stop.describe()} if stop.requested else {})}, \
+            dict(recorder.message_counts)
     finally:
         for n in nodes.values():
             n.destroy_node()
@@ -141,7 +148,9 @@ def run_in_process(scenario: Scenario, params: dict[str, dict], mode: str, execu
 
 
 def run_processes(scenario: Scenario, params: dict[str, dict], timeout_s: float | None = None) -> tuple[dict, dict]:
-    """One process per node; this process only watches the plant's diagnostics for the end."""
+    """One process per node, supervised (:class:`.supervision.ProcessSupervisor`: a dead control node is
+    restarted while the plant's watchdog holds the robot); this process watches the plant's diagnostics
+    for the end. SIGINT/SIGTERM stop every node in order; the run is then summarised from the bag so far."""
     from diagnostic_msgs.msg import DiagnosticArray
     from fivebar_msgs_py import qos
 
@@ -149,15 +158,14 @@ def run_processes(scenario: Scenario, params: dict[str, dict], timeout_s: float 
     with tempfile.NamedTemporaryFile("w", suffix=".yaml", delete=False) as f:
         params_file = f.name
     write_parameter_file(params, Path(params_file))
-    procs: dict[str, subprocess.Popen] = {}
+    commands = {name: node_command(module, func, ["-r", f"__node:={name}", "--params-file", params_file])
+                for name, (module, _, func) in NODES.items()}
+    procs = ProcessSupervisor(commands, env, restartable=RESTARTABLE)
     context = Context()
     rclpy.init(context=context, args=[])
     status: dict = {}
     try:
-        for name, (module, _, func) in NODES.items():
-            code = f"import sys; from {module} import {func} as main; sys.exit(main())"
-            procs[name] = subprocess.Popen([sys.executable, "-c", code, "--ros-args", "--params-file", params_file],
-                                           env=env)
+        procs.start()
         node = rclpy.create_node("fivebar_cell_monitor", context=context)
 
         def on_diag(msg: DiagnosticArray) -> None:
@@ -171,27 +179,22 @@ def run_processes(scenario: Scenario, params: dict[str, dict], timeout_s: float 
         t_end = time.monotonic() + limit
 
         def done() -> bool:
-            dead = [n for n, p in procs.items() if p.poll() is not None]
-            if dead:
-                raise RuntimeError(f"node process(es) {dead} exited early "
-                                   f"(exit codes {[procs[n].returncode for n in dead]})")
+            if stop.requested:
+                return True
+            procs.poll()
             return status.get("finished") == "True" or time.monotonic() > t_end
-        spin_until(ex, context, done, timeout_s=0.05)
-        if status.get("finished") != "True":
-            raise TimeoutError(f"the cell did not finish the scenario within {limit:.0f} s")
-        t_drain = time.monotonic() + 1.0
+        with StopRequest() as stop:
+            spin_until(ex, context, done, timeout_s=0.05)
+            if status.get("finished") != "True" and not stop.requested:
+                raise TimeoutError(f"the cell did not finish the scenario within {limit:.0f} s")
+        t_drain = time.monotonic() + (0.0 if stop.requested else 1.0)
         spin_until(ex, context, lambda: time.monotonic() > t_drain, timeout_s=0.05)
         node.destroy_node()
-        return {k: _diagnostic_value(v) for k, v in status.items()}, {}
+        run = {"supervision": procs.report(), **({"interrupted_by": stop.describe()} if stop.requested else {})}
+        return {**{k: _diagnostic_value(v) for k, v in status.items()}, **run}, {}
     finally:
-        for name in reversed(list(procs)):      # plant first, recorder last
-            if procs[name].poll() is None:
-                procs[name].send_signal(signal.SIGINT)
-            try:
-                procs[name].wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                procs[name].kill()
-                procs[name].wait()
+        with StopRequest():                     # a second Ctrl-C does not cut the orderly stop short
+            procs.stop()
         rclpy.try_shutdown(context=context)
         os.unlink(params_file)
 
