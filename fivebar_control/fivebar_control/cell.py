@@ -9,9 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import signal
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path

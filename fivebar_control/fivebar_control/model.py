@@ -65,10 +65,11 @@ _JOINT_KEYS = ("q11", "q21", "q12", "q22")
 
 def _readings(values, name: str) -> tuple[float, float, float, float]:
     """The first four readings (q11, q21, q12, q22 order) as finite floats."""
-    if isinstance(values, np.ndarray):
-        values = values.tolist()
     try:
-        a, b, c, d = float(values[0]), float(values[1]), float(values[2]), float(values[3])
+        if type(values) is np.ndarray and values.dtype == np.float64 and values.ndim == 1:
+            a, b, c, d = values[:4].tolist()          # the plant's and the nodes' arrays: floats already
+        else:
+            a, b, c, d = float(values[0]), float(values[1]), float(values[2]), float(values[3])
     except (TypeError, ValueError, IndexError, KeyError, OverflowError) as exc:
         raise ModelEvaluationError(f"joint {name}: expected at least 4 numbers (q11, q21, q12, q22), "
                                    f"got {values!r} ({exc})") from None

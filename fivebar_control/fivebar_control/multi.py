@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
+import typing
 
 from fivebar_sim.parameters import FiveBarParameters
 
@@ -26,8 +27,9 @@ class ControlGains:
     epsilon: float = 0.1
 
 
-@dataclasses.dataclass(frozen=True)
-class ControlOutput:
+class ControlOutput(typing.NamedTuple):
+    """One control period's answer (an immutable record)."""
+
     torque: tuple[float, float]          # [N m], what the plant is sent
     sigma: float
     inverse_condition: float             # 1/cond(A) of the state sample

@@ -10,6 +10,7 @@ from __future__ import annotations
 import bisect
 import dataclasses
 import math
+import typing
 from typing import Sequence
 
 import numpy as np
@@ -32,9 +33,9 @@ class TrajectoryError(ValueError):
     """Unreachable waypoint or infeasible segment; the message names it."""
 
 
-@dataclasses.dataclass(frozen=True)
-class DesiredMotion:
-    """Desired platform motion at one instant [m, m/s, m/s^2] and the straight path it lies on."""
+class DesiredMotion(typing.NamedTuple):
+    """Desired platform motion at one instant [m, m/s, m/s^2] and the straight path it lies on
+    (an immutable record, one per control period)."""
 
     position: tuple[float, float]
     velocity: tuple[float, float]
@@ -58,12 +59,12 @@ class QuinticSegment:
     end: tuple[float, float]
     start_time_s: float
     duration_s: float
+    tangent: tuple[float, float] = dataclasses.field(init=False)   # unit direction start -> end
 
-    @property
-    def tangent(self) -> tuple[float, float]:
+    def __post_init__(self) -> None:
         dx, dy = self.end[0] - self.start[0], self.end[1] - self.start[1]
         n = math.hypot(dx, dy)
-        return (dx / n, dy / n)
+        object.__setattr__(self, "tangent", (dx / n, dy / n))
 
     def sample(self, t: float, index: int) -> DesiredMotion:
         s, ds, dds = quintic((t - self.start_time_s) / self.duration_s)

@@ -68,6 +68,11 @@ def _min_norm_multipliers(g0, g1, r0: float, r1: float) -> tuple[float, float]:
     s00 = g0[0] * g0[0] + g0[1] * g0[1] + g0[2] * g0[2] + g0[3] * g0[3]
     s01 = g0[0] * g1[0] + g0[1] * g1[1] + g0[2] * g1[2] + g0[3] * g1[3]
     s11 = g1[0] * g1[0] + g1[1] * g1[1] + g1[2] * g1[2] + g1[3] * g1[3]
+    return _solve_symmetric_2x2(s00, s01, s11, r0, r1)
+
+
+def _solve_symmetric_2x2(s00: float, s01: float, s11: float, r0: float, r1: float) -> tuple[float, float]:
+    """[[s00, s01], [s01, s11]]^-1 (r0, r1) by Cramer's rule."""
     det = s00 * s11 - s01 * s01
     return (s11 * r0 - s01 * r1) / det, (-s01 * r0 + s00 * r1) / det
 
@@ -182,9 +187,7 @@ class RedundantKKTFiveBar(FiveBarDynamicsBase):
         s11 = (r2x * r2x + r2y * r2y) * im + b2 * b2 * iz2
         g0 = -c1 - b1 * t1 * iz1
         g1 = -c2 - b2 * t2 * iz2
-        det = s00 * s11 - s01 * s01
-        lam1 = (s11 * g0 - s01 * g1) / det
-        lam2 = (-s01 * g0 + s00 * g1) / det
+        lam1, lam2 = _solve_symmetric_2x2(s00, s01, s11, g0, g1)
         return ((t1 + b1 * lam1) * iz1, (t2 + b2 * lam2) * iz2,
                 (r1x * lam1 + r2x * lam2) * im, (r1y * lam1 + r2y * lam2) * im)
 
@@ -199,6 +202,21 @@ class RedundantKKTFiveBar(FiveBarDynamicsBase):
         """[B A] (eq. 1) as two rows over (q11, q21, x, y)."""
         r1x, r1y, r2x, r2y, b1, b2, _, _ = self._terms(z[2], z[3], z[0], z[1])
         return ((b1, 0.0, r1x, r1y), (0.0, b2, r2x, r2y))
+
+    def project(self, y) -> tuple:
+        """The base class's min-norm projection, written for the sparsity of [B A]: G G^T =
+        [[b1^2 + |r1|^2, r1.r2], [r1.r2, b2^2 + |r2|^2]] with r_i = x - A_i2 (the rows of A)."""
+        q11, q21, px, py, qd11, qd21, vx, vy = y
+        r1x, r1y, r2x, r2y, b1, b2, _, _ = self._terms(px, py, q11, q21)
+        l2 = self.kin.l * self.kin.l
+        p0, p1 = 0.5 * (r1x * r1x + r1y * r1y - l2), 0.5 * (r2x * r2x + r2y * r2y - l2)
+        m0, m1 = _sparse_multipliers(r1x, r1y, r2x, r2y, b1, b2, p0, p1)
+        q11, q21 = q11 - b1 * m0, q21 - b2 * m1
+        px, py = px - r1x * m0 - r2x * m1, py - r1y * m0 - r2y * m1
+        r1x, r1y, r2x, r2y, b1, b2, _, _ = self._terms(px, py, q11, q21)
+        m0, m1 = _sparse_multipliers(r1x, r1y, r2x, r2y, b1, b2, b1 * qd11 + r1x * vx + r1y * vy,
+                                     b2 * qd21 + r2x * vx + r2y * vy)
+        return (q11, q21, px, py, qd11 - b1 * m0, qd21 - b2 * m1, vx - r1x * m0 - r2x * m1, vy - r1y * m0 - r2y * m1)
 
     def loop_closure_error(self, y) -> float:
         """Largest | |x - A_i2| - l | [m]."""
@@ -219,6 +237,14 @@ class RedundantKKTFiveBar(FiveBarDynamicsBase):
         w2 = ((px - e2x) * (vy - l * math.cos(q21) * qd21) - (py - e2y) * (vx + l * math.sin(q21) * qd21)) / l2
         return ((q11, q21, q12, q22, q13), (qd11, qd21, w1 - qd11, w2 - qd21, w2 - w1),
                 (px, py), (vx, vy), (ydd[2], ydd[3]))
+
+
+def _sparse_multipliers(r1x, r1y, r2x, r2y, b1, b2, p0, p1) -> tuple[float, float]:
+    """(G G^T)^-1 p for G = [[b1, 0, r1x, r1y], [0, b2, r2x, r2y]]."""
+    s00 = b1 * b1 + r1x * r1x + r1y * r1y
+    s01 = r1x * r2x + r1y * r2y
+    s11 = b2 * b2 + r2x * r2x + r2y * r2y
+    return _solve_symmetric_2x2(s00, s01, s11, p0, p1)
 
 
 BACKENDS = {PinocchioFiveBar.name: PinocchioFiveBar, RedundantKKTFiveBar.name: RedundantKKTFiveBar}

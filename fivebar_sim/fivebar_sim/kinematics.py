@@ -24,7 +24,9 @@ class UnreachableError(ValueError):
 
 
 def wrap_angle(angle: float) -> float:
-    """Angle in (-pi, pi]."""
+    """Angle in (-pi, pi] (returned unchanged when it already is)."""
+    if -math.pi < angle <= math.pi:
+        return angle
     return math.atan2(math.sin(angle), math.cos(angle))
 
 

@@ -1,0 +1,128 @@
+"""Supervision of a cell run as one process per node, like launch's ``respawn`` (ROS-free).
+
+A node process that dies is restarted after a back-off (``backoff_s`` doubling per restart, at most
+``max_restarts`` per node) when it is one of the ``restartable`` nodes; meanwhile the plant goes on and
+its watchdog brings the torque to zero. A node that may not be restarted (the plant: a new one would
+restart the physics; the recorder: a new one would refuse the existing bag) or that has used up its
+restarts ends the run with :class:`NodeFailure`.
+
+Signals: every child starts with SIGINT and SIGTERM ignored, so a signal that arrives while it is still
+importing cannot end it with a traceback; ``run_nodes`` then installs its own handlers (a stop flag).
+:meth:`ProcessSupervisor.stop` therefore repeats SIGINT until the process exits (or kills it at the
+deadline), the nodes that only take part first and ``last`` (the recorder) after them, so it records
+everything they sent.
+"""
+from __future__ import annotations
+
+import dataclasses
+import signal
+import subprocess
+import sys
+import time
+from typing import Callable
+
+#: Prefix of a child's ``python -c`` code: signals ignored until run_nodes takes them over.
+_IGNORE_SIGNALS = "import signal; signal.signal(signal.SIGINT, signal.SIG_IGN); " \
+                  "signal.signal(signal.SIGTERM, signal.SIG_IGN); "
+
+
+class NodeFailure(RuntimeError):
+    """A node process died and is not (or no longer) restarted."""
+
+
+def node_command(module: str, function: str, ros_args: list[str]) -> list[str]:
+    """The command line of one node process: ``function`` of ``module`` as its main."""
+    code = f"{_IGNORE_SIGNALS}import sys; from {module} import {function} as main; sys.exit(main())"
+    return [sys.executable, "-c", code, "--ros-args", *ros_args]
+
+
+@dataclasses.dataclass
+class NodeExit:
+    """One unplanned exit of a node process, ``time_s`` after the start of the supervision."""
+
+    node: str
+    time_s: float
+    returncode: int
+    restarted_after_s: float | None = None     # None: not restarted (yet)
+
+
+class ProcessSupervisor:
+    """Starts, watches, restarts and stops the node processes of one cell run."""
+
+    def __init__(self, commands: dict[str, list[str]], env: dict[str, str], restartable=(),
+                 max_restarts: int = 3, backoff_s: float = 0.2, log: Callable[[str], None] | None = None):
+        self.commands = commands
+        self.env = env
+        self.restartable = frozenset(restartable)
+        self.max_restarts = max_restarts
+        self.backoff_s = backoff_s
+        self.log = log or (lambda text: print(f"[fivebar cell] {text}", file=sys.stderr))
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.restarts = {name: 0 for name in commands}
+        self.exits: list[NodeExit] = []
+        self._due: dict[str, float] = {}           # node -> monotonic time of its restart
+        self._t0 = time.monotonic()
+
+    def start(self) -> None:
+        self._t0 = time.monotonic()
+        for name in self.commands:
+            self._spawn(name)
+
+    def _spawn(self, name: str) -> None:
+        self.procs[name] = subprocess.Popen(self.commands[name], env=self.env)
+
+    def poll(self) -> None:
+        """Handle exits and due restarts; raises NodeFailure for a death the run cannot survive."""
+        now = time.monotonic()
+        for name, proc in self.procs.items():
+            if name in self._due or proc.poll() is None:
+                continue
+            self.exits.append(NodeExit(name, now - self._t0, proc.returncode))
+            if name not in self.restartable or self.restarts[name] >= self.max_restarts:
+                why = "may not be restarted" if name not in self.restartable else \
+                    f"was restarted {self.restarts[name]} times already"
+                raise NodeFailure(f"node {name} exited (code {proc.returncode}) and {why}")
+            delay = self.backoff_s * 2 ** self.restarts[name]
+            self._due[name] = now + delay
+            self.log(f"node {name} exited (code {proc.returncode}); restarting it in {delay:.2f} s")
+        for name, due in list(self._due.items()):
+            if now >= due:
+                del self._due[name]
+                self.restarts[name] += 1
+                exit_ = next(e for e in reversed(self.exits) if e.node == name)
+                exit_.restarted_after_s = now - self._t0 - exit_.time_s
+                self._spawn(name)
+
+    def pids(self) -> dict[str, int]:
+        return {name: p.pid for name, p in self.procs.items()}
+
+    def stop(self, last: tuple[str, ...] = ("recorder",), grace_s: float = 1.5, resend_s: float = 0.2) -> None:
+        """SIGINT to every node but ``last``, repeated until they exit, then to ``last``; a process still
+        there ``grace_s`` after its first SIGINT is killed."""
+        self._due.clear()
+        first = [n for n in self.procs if n not in last]
+        for group in (first, [n for n in self.procs if n in last]):
+            deadline = time.monotonic() + grace_s
+            while True:
+                alive = [n for n in group if self.procs[n].poll() is None]
+                if not alive or time.monotonic() > deadline:
+                    break
+                for n in alive:
+                    self.procs[n].send_signal(signal.SIGINT)
+                t_next = time.monotonic() + resend_s
+                while time.monotonic() < t_next and any(self.procs[n].poll() is None for n in alive):
+                    time.sleep(0.01)
+            for n in group:
+                if self.procs[n].poll() is None:
+                    self.log(f"node {n} did not stop within {grace_s} s of SIGINT: killed")
+                    self.procs[n].kill()
+                    self.procs[n].wait()
+
+    def report(self) -> dict:
+        """Restarts per node and every unplanned exit, with the time each node was down [s]."""
+        down = {}
+        for e in self.exits:
+            down[e.node] = down.get(e.node, 0.0) + (e.restarted_after_s or 0.0)
+        return {"restarts": {n: k for n, k in self.restarts.items() if k},
+                "node_exits": [dataclasses.asdict(e) for e in self.exits],
+                "node_downtime_s": down}
