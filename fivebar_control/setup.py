@@ -5,8 +5,9 @@ package_name = "fivebar_control"
 setup(
     name=package_name,
     version="0.1.0",
-    packages=[package_name, f"{package_name}.nodes", f"{package_name}.bag", f"{package_name}.view"],
-    package_data={package_name: ["scenarios/*.yaml"]},
+    packages=[package_name, f"{package_name}.nodes", f"{package_name}.bag", f"{package_name}.view",
+              f"{package_name}.study"],
+    package_data={package_name: ["scenarios/*.yaml", "studies/*.yaml"]},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{package_name}"]),
         (f"share/{package_name}", ["package.xml"]),

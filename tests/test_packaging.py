@@ -180,7 +180,8 @@ def test_pip_only_imports_are_the_containers_pip_requirements():
 
 def test_dependency_check_names_the_missing_key_and_the_file(tmp_path):
     """fivebar_msgs_py.dependencies (what each package's test runs) catches an undeclared import, an
-    unknown module and a stale declaration, and accepts what is declared."""
+    unknown module, a launch folder without its runner and a stale declaration, and accepts what is
+    declared."""
     pkg = tmp_path / "demo_pkg"
     (pkg / "demo_pkg").mkdir(parents=True)
     (pkg / "test").mkdir()
@@ -191,8 +192,11 @@ def test_dependency_check_names_the_missing_key_and_the_file(tmp_path):
         "import os\nimport numpy as np\nfrom . import other\nfrom demo_pkg import core\n"
         "def f():\n    import yaml\n    import mcap\n")
     (pkg / "test" / "test_core.py").write_text("import pytest\nimport not_a_known_module\n")
+    (pkg / "launch").mkdir()
+    (pkg / "launch" / "demo.launch.py").write_text("import os\n")
     problems = dependencies.dependency_problems(pkg)
-    assert len(problems) == 3, problems
+    assert len(problems) == 4, problems
+    assert any("lacks <exec_depend>ros2launch</exec_depend>" in p for p in problems)
     assert any("core.py:6 imports yaml" in p and "<exec_depend>python3-yaml</exec_depend>" in p for p in problems)
     assert any("test_core.py:2 imports not_a_known_module" in p and "no rosdep key" in p for p in problems)
     assert any("declares std_msgs" in p for p in problems)

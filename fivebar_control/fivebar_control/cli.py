@@ -2,6 +2,7 @@
 
     fivebar sim  --scenario paper|FILE.yaml [--controller multi|ctc] [--json]
     fivebar cell --scenario paper|FILE.yaml --mode lockstep|realtime [--processes] [--bag PATH] [--json]
+    fivebar sweep STUDY.yaml [--out DIR] [--scheduler ADDRESS] [--report DIR] [--rerun RUN]
     fivebar analyze BAG [--out DIR] | compare BAG_A BAG_B ... | replay BAG [--rate R | --lockstep] | bag recover IN OUT
 """
 from __future__ import annotations
@@ -71,6 +72,8 @@ def build_parser() -> argparse.ArgumentParser:
     cell.set_defaults(func=cmd_cell)
     from .bag.cli import add_commands
     add_commands(sub)
+    from .study.cli import add_command as add_sweep_command
+    add_sweep_command(sub)
     return parser
 
 

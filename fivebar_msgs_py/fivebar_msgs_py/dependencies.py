@@ -62,8 +62,9 @@ PIP_ONLY = {
     "pyarrow": "pyarrow",
 }
 
-#: rosdep keys a package declares without importing them: what runs its files
-RUNNERS = {"ros2launch": "`ros2 launch` runs the package's launch/*.launch.py"}
+#: rosdep key -> folder: a package with that folder needs the key, which runs its files without
+#: being imported (`ros2 launch` runs launch/*.launch.py)
+RUNNERS = {"ros2launch": "launch"}
 
 RUN_TAGS = ("depend", "exec_depend")
 TEST_TAGS = ("depend", "exec_depend", "test_depend")
@@ -126,8 +127,9 @@ def pip_requirements(package_dir: Path) -> set[str]:
 
 
 def dependency_problems(package_dir: Path) -> list[str]:
-    """One line per import that package.xml does not declare, per module with no known source, and
-    per declared key that nothing in the package imports (nor runs, :data:`RUNNERS`)."""
+    """One line per import that package.xml does not declare, per module with no known source, per
+    missing runner of a folder (:data:`RUNNERS`), and per declared key that nothing in the package
+    imports or runs."""
     package_dir = Path(package_dir)
     run_keys, test_keys = declared_keys(package_dir, RUN_TAGS), declared_keys(package_dir, TEST_TAGS)
     problems, used, seen = [], set(), set()
@@ -145,6 +147,10 @@ def dependency_problems(package_dir: Path) -> list[str]:
         if key not in (test_keys if imp.for_tests else run_keys):
             tag = "test_depend" if imp.for_tests else "exec_depend"
             problems.append(f"{where}: {package_dir / 'package.xml'} lacks <{tag}>{key}</{tag}>")
-    for key in sorted(test_keys - used - set(RUNNERS)):
+    runners = {key for key, folder in RUNNERS.items() if (package_dir / folder).is_dir()}
+    for key in sorted(runners - run_keys):
+        problems.append(f"{package_dir / 'package.xml'} lacks <exec_depend>{key}</exec_depend>, which runs "
+                        f"its {RUNNERS[key]}/ files")
+    for key in sorted(test_keys - used - runners):
         problems.append(f"{package_dir / 'package.xml'} declares {key}, which nothing in the package imports")
     return problems
