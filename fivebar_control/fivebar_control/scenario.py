@@ -5,7 +5,9 @@ list), controller (multi | ctc); optional: name, epsilon, gains {ctc_kp, ctc_kd,
 hold_s (rest at the last waypoint), control_period_s, substeps, backend (pinocchio | kkt),
 parameters (path of a parameter YAML, default the nominal file), plant (nested parameter overrides of
 the plant truth, e.g. {sensors: {joint_position_noise_std_rad: 1e-5}}), model_error {mass_scale,
-inertia_scale, friction_scale} (the controller's model vs. the plant), seed (sensor noise).
+inertia_scale, friction_scale} (the controller's model vs. the plant), seed (sensor noise),
+allow_rest_in_vc_band (rest waypoints with 1/cond(A) < 2 eps + margin are refused unless this is true;
+fivebar_control.workspace).
 """
 from __future__ import annotations
 
@@ -22,9 +24,11 @@ from fivebar_sim.parameters import FiveBarParameters, ParameterError, load_param
 
 from .multi import CONTROLLERS, ControlGains
 from .trajectory import QuinticTrajectory, TrajectoryError
+from .workspace import WaypointBandError, check_rest_waypoints
 
 KNOWN_KEYS = {"name", "waypoints", "segment_duration_s", "controller", "epsilon", "gains", "hold_s",
-              "control_period_s", "substeps", "backend", "parameters", "plant", "model_error", "seed"}
+              "control_period_s", "substeps", "backend", "parameters", "plant", "model_error", "seed",
+              "allow_rest_in_vc_band"}
 BUILTIN = {"paper": "paper.yaml"}
 
 
@@ -46,6 +50,8 @@ class Scenario:
     plant_params: FiveBarParameters
     model_params: FiveBarParameters
     source: Mapping[str, Any]
+    #: Rest waypoints inside the VC band, run on purpose (allow_rest_in_vc_band; fivebar_control.workspace).
+    rest_waypoints_in_vc_band: tuple = ()
 
     def trajectory(self) -> QuinticTrajectory:
         """The planned motion (built and validated once per scenario)."""
@@ -145,6 +151,14 @@ def scenario_from_mapping(data: Mapping[str, Any], name: str = "scenario", base_
         scenario.trajectory()
     except TrajectoryError as exc:
         raise ScenarioError(f"waypoints: {exc}") from None
+    allow = data.get("allow_rest_in_vc_band", False)
+    if not isinstance(allow, bool):
+        raise ScenarioError(f"allow_rest_in_vc_band: expected true or false, got {allow!r:.80}")
+    try:
+        in_band = check_rest_waypoints(scenario.plant_params, scenario.waypoints, epsilon, allow)
+    except WaypointBandError as exc:
+        raise ScenarioError(f"waypoints: {exc}") from None
+    object.__setattr__(scenario, "rest_waypoints_in_vc_band", in_band)
     return scenario
 
 
