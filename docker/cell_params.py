@@ -10,7 +10,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from fivebar_control.cell import MODES, node_parameters, resolve_scenario_spec, write_parameter_file
+from fivebar_control.cell import MODES, node_parameters, write_parameter_file
 from fivebar_control.scenario import load_scenario
 
 
@@ -21,8 +21,7 @@ def main(argv=None) -> int:
     parser.add_argument("--bag", default="/bags/cell.mcap", help="MCAP file the recorder writes")
     parser.add_argument("-o", "--output", required=True, help="parameter YAML to write")
     args = parser.parse_args(argv)
-    spec = resolve_scenario_spec(args.scenario)
-    params = node_parameters(load_scenario(spec), spec, args.mode, Path(args.bag), processes=True)
+    params = node_parameters(load_scenario(args.scenario), args.mode, Path(args.bag), processes=True)
     out = Path(args.output)
     out.parent.mkdir(parents=True, exist_ok=True)
     write_parameter_file(params, out)

@@ -111,7 +111,7 @@ def test_a_valid_minimal_scenario_builds_and_runs():
     _, down = simulate(s)
     assert down["crossings_planned"] == down["crossings_done"] == 1 and down["success"] is True
     # the same segment without a crossing: stop above the locus
-    _, above = simulate(scenario_from_mapping(base_mapping(waypoints=[[0.0, 0.15], [0.0, 0.1]], backend="kkt")))
+    _, above = simulate(scenario_from_mapping(base_mapping(waypoints=[[0.0, 0.15], [0.0, 0.12]], backend="kkt")))
     assert above["crossings_planned"] == above["crossings_done"] == 0 and above["success"] is True
 
 

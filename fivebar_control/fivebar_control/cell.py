@@ -1,9 +1,11 @@
 """`fivebar cell`: start every node of the cell, run a scenario, record it, stop, summarise from the bag.
 
-One process with one executor (default), or one process per node (``processes=True``). The plant,
-trajectory generator, both controllers and the supervisor get their parameters from the scenario;
-the recorder writes ``bags/<name>.mcap`` (rosbag2 MCAP profile). The summary is computed from the
-bag with the same function as `fivebar sim`, so both print the same keys.
+One process with one executor (default), or one process per node (``processes=True``). Every node
+gets its own typed parameters, mapped from the scenario once (fivebar_control.node_parameters) plus
+the run's (:func:`node_parameters`); no node reads the scenario file. The recorder writes
+``bags/<name>-<controller>-<mode>.mcap`` (rosbag2 MCAP profile) unless told otherwise, and never
+replaces an existing file unless ``overwrite``. The summary is computed from the bag with the same
+function as `fivebar sim`, so both print the same keys.
 """
 from __future__ import annotations
 
@@ -20,16 +22,21 @@ from rclpy.parameter import Parameter
 
 from fivebar_msgs_py import layout
 from fivebar_msgs_py.node_tools import StopRequest, make_executor, spin_until
+from fivebar_msgs_py.realtime import DEFAULT_RT_PRIORITY, SchedulingRequest, granted_scheduling, scheduled
+from fivebar_sim.loop import PIPELINE_PERIODS
 
+from .node_parameters import scenario_parameters
 from .scenario import Scenario, load_scenario
 from .supervision import ProcessSupervisor, node_command
 
 #: node name -> (module, class, console-script function)
 NODES = {
     "recorder": ("fivebar_control.nodes.recorder", "Recorder", "main"),
+    # off the control path (listens only, own timer, normal priority): the drawing on `mechanism`
+    "mechanism_publisher": ("fivebar_control.nodes.mechanism_publisher", "MechanismPublisher", "main"),
     "trajectory_generator": ("fivebar_control.nodes.trajectory_generator", "TrajectoryGeneratorNode", "main"),
-    "ctc_controller": ("fivebar_control.nodes.controllers", "CtcNode", "ctc_main"),
-    "vc_controller": ("fivebar_control.nodes.controllers", "VcNode", "vc_main"),
+    "ctc_controller": ("fivebar_control.nodes.ctc_controller", "CtcNode", "main"),
+    "vc_controller": ("fivebar_control.nodes.vc_controller", "VcNode", "main"),
     "supervisor": ("fivebar_control.nodes.supervisor", "SupervisorNode", "main"),
     "plant": ("fivebar_sim.plant_node", "PlantNode", "main"),
 }
@@ -38,6 +45,15 @@ MODES = ("lockstep", "realtime")
 #: a new plant would restart the physics and a new recorder would refuse the existing bag.
 RESTARTABLE = ("trajectory_generator", "ctc_controller", "vc_controller", "supervisor")
 STATE_SUBSCRIBERS = 5  # trajectory_generator, ctc, vc, supervisor, recorder
+#: Wall time the plant waits after the graph has matched, before its first sample [s]: one process
+#: matches at once; separate processes need imports and discovery to settle (first message 0.4-0.6 s).
+START_DELAY_S = {"one process": 0.2, "processes": 1.0}
+#: Characters a scenario name keeps in the default bag file name (others become '_').
+BAG_NAME_CHARACTERS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_.")
+#: SCHED_FIFO priority of a real-time cell's nodes (ros2_control's convention): --rt-priority P (default
+#: realtime.DEFAULT_RT_PRIORITY) plus the node's offset; the control path is high, whatever only watches (recorder, drawing) stays normal.
+RT_PRIORITY_OFFSETS = {"plant": 0, "ctc_controller": -1, "vc_controller": -1, "supervisor": -1,
+                       "trajectory_generator": -2}
 
 
 def ros_environment() -> dict[str, str]:
@@ -59,30 +75,20 @@ class CellRun:
     message_counts: dict
 
 
-def node_parameters(scenario: Scenario, scenario_spec: str, mode: str, bag_path: Path,
-                    processes: bool) -> dict[str, dict]:
-    """Parameters of every node for one run (ROS parameter names and values)."""
-    plant = {
-        "mode": mode,
-        "control_period_s": scenario.control_period_s,
-        "substeps": scenario.substeps,
-        "backend": scenario.backend,
-        # the complete plant truth, so the node builds exactly the scenario's parameters
-        "plant_overrides_yaml": yaml.safe_dump(scenario.plant_params.to_mapping()),
-        "start_x_m": float(scenario.waypoints[0][0]),
-        "start_y_m": float(scenario.waypoints[0][1]),
-        "stop_time_s": scenario.duration_s,
-        "min_state_subscribers": STATE_SUBSCRIBERS,
-        "start_delay_s": 1.0 if processes else 0.2,
-    }
+def node_parameters(scenario: Scenario, mode: str, bag_path: Path, processes: bool) -> dict[str, dict]:
+    """Parameters of every node for one run (ROS parameter names and values): the scenario's
+    (node_parameters.scenario_parameters) and the run's (mode, start-up, the recorder's bag)."""
+    params = scenario_parameters(scenario)
+    params["plant"].update(mode=mode, min_state_subscribers=STATE_SUBSCRIBERS,
+                           start_delay_s=START_DELAY_S["processes" if processes else "one process"])
     metadata = yaml.safe_dump({"scenario": dict(scenario.source), "scenario_name": scenario.name, "mode": mode,
                                "controller": scenario.controller,
                                "parameters": scenario.plant_params.to_mapping(),
                                "model_parameters": scenario.model_params.to_mapping()})
-    control = {"scenario": scenario_spec}
-    return {"plant": plant, "trajectory_generator": control, "ctc_controller": control,
-            "vc_controller": control, "supervisor": control,
-            "recorder": {"path": str(bag_path), "metadata_yaml": metadata}}
+    model = {k: v for k, v in params["supervisor"].items() if k.startswith(("model.", "model_error."))}
+    params["mechanism_publisher"] = model
+    params["recorder"] = {"path": str(bag_path), "metadata_yaml": metadata}
+    return params
 
 
 def write_parameter_file(params: dict[str, dict], path: Path) -> None:
@@ -96,18 +102,53 @@ def _import(module: str, name: str):
     return getattr(mod, name)
 
 
-def resolve_scenario_spec(spec: str) -> str:
-    """Built-in names stay; files become absolute paths (the nodes may run elsewhere)."""
-    return spec if spec in ("paper",) else str(Path(spec).resolve())
-
-
 def default_bag_path(scenario: Scenario, mode: str) -> Path:
-    return Path("bags") / f"{scenario.name}-{scenario.controller}-{mode}.mcap"
+    """bags/<name>-<controller>-<mode>.mcap; the name keeps BAG_NAME_CHARACTERS only (no '/' and no
+    leading '.'), so no scenario name moves the bag out of bags/."""
+    name = "".join(c if c in BAG_NAME_CHARACTERS else "_" for c in scenario.name).lstrip(".") or "scenario"
+    return Path("bags") / f"{name}-{scenario.controller}-{mode}.mcap"
+
+
+class BagPathError(ValueError):
+    """A bag path the recorder cannot or may not write; the message says why."""
+
+
+def prepare_bag_path(path: str | Path, overwrite: bool = False) -> Path:
+    """Check that the recorder can write ``path`` (its folder is created) and may (an existing file only
+    with ``overwrite``, then removed). Raises BagPathError naming the path and the reason."""
+    path = Path(path).expanduser()
+    if path.is_dir():
+        raise BagPathError(f"bag {str(path)!r}: is a directory; give the path of an .mcap file")
+    if path.exists() or path.is_symlink():
+        if not overwrite:
+            raise BagPathError(f"bag {str(path)!r}: exists; pass --overwrite to replace it")
+        if not path.is_file():
+            raise BagPathError(f"bag {str(path)!r}: exists and is not a regular file; not replaced")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise BagPathError(f"bag {str(path)!r}: cannot create its folder ({exc.strerror})") from None
+    if not path.parent.is_dir():
+        raise BagPathError(f"bag {str(path)!r}: {str(path.parent)!r} is not a directory")
+    if not os.access(path.parent, os.W_OK | os.X_OK):
+        raise BagPathError(f"bag {str(path)!r}: its folder {str(path.parent)!r} is not writable")
+    if path.exists():
+        path.unlink()
+    return path
 
 
 def run_in_process(scenario: Scenario, params: dict[str, dict], mode: str, executor: str = "events",
                    timeout_s: float | None = None) -> tuple[dict, dict]:
-    """All nodes in this process, one executor, a private context. Returns (plant stats, counts)."""
+    """All nodes in this process, one executor, a private context, the process scheduled as the
+    highest node asks (restored afterwards). Returns (plant stats, counts)."""
+    priority = max(p.get("realtime_priority", 0) for p in params.values())
+    with scheduled(SchedulingRequest(priority), "fivebar cell") as grant:
+        stats, counts = _run_in_process(scenario, params, mode, executor, timeout_s)
+    return {**stats, "scheduling": {"every node (one process)": scheduling_text(grant)}}, counts
+
+
+def _run_in_process(scenario: Scenario, params: dict[str, dict], mode: str, executor: str,
+                    timeout_s: float | None) -> tuple[dict, dict]:
     context = Context()
     rclpy.init(context=context, args=[])
     nodes = {}
@@ -184,16 +225,61 @@ def run_processes(scenario: Scenario, params: dict[str, dict], timeout_s: float 
             spin_until(ex, context, done, timeout_s=0.05)
             if status.get("finished") != "True" and not stop.requested:
                 raise TimeoutError(f"the cell did not finish the scenario within {limit:.0f} s")
+        scheduling = {n: process_scheduling(pid) for n, pid in procs.pids().items()}
         t_drain = time.monotonic() + (0.0 if stop.requested else 1.0)
         spin_until(ex, context, lambda: time.monotonic() > t_drain, timeout_s=0.05)
         node.destroy_node()
         run = {"supervision": procs.report(), **({"interrupted_by": stop.describe()} if stop.requested else {})}
-        return {**{k: _diagnostic_value(v) for k, v in status.items()}, **run}, {}
+        return {**{k: _diagnostic_value(v) for k, v in status.items()}, "scheduling": scheduling, **run}, {}
     finally:
         with StopRequest():                     # a second Ctrl-C does not cut the orderly stop short
             procs.stop()
         rclpy.try_shutdown(context=context)
         os.unlink(params_file)
+
+
+def realtime_parameters(scenario: Scenario, mode: str, rt_priority: int, pipeline_periods: int) -> dict[str, dict]:
+    """The run's real-time parameters per node: SCHED_FIFO priorities (real-time mode only: a lock-step
+    cell runs flat out and under SCHED_FIFO would take the cores from everything else), the plant's
+    pipeline depth and the recorder it waits for before its first sample, the period and end of the
+    desired motion that the trajectory generator publishes one period ahead."""
+    rt_priority = SchedulingRequest(rt_priority).priority     # refused outside 0..MAX_PRIORITY
+    out = {}
+    for name in NODES:
+        offset = RT_PRIORITY_OFFSETS.get(name)
+        on = mode == "realtime" and rt_priority > 0 and offset is not None
+        out[name] = {"realtime_priority": max(rt_priority + offset, 1) if on else 0}
+    out["plant"].update(pipeline_periods=pipeline_periods, recorder_node="recorder")
+    out["trajectory_generator"].update(control_period_s=scenario.control_period_s, stop_time_s=scenario.duration_s)
+    return out
+
+
+def scheduling_text(grant) -> str:
+    """'SCHED_FIFO 40' (+ what was refused): what a process really got."""
+    text = f"{grant.policy} {grant.priority}" + (", memory locked" if grant.memory_locked else "")
+    return text + (f" (requested {grant.requested.priority}; refused: {'; '.join(grant.refusals)})"
+                   if grant.refusals else "")
+
+
+def process_scheduling(pid: int) -> str:
+    """The scheduling of a running node process, read from the OS."""
+    try:
+        return scheduling_text(granted_scheduling(pid))
+    except OSError as exc:         # the process is gone
+        return f"unknown ({exc.strerror})"
+
+
+#: Loop figures of the plant that go into the summary of a cell run (fivebar_sim.loop.StepScheduler.summary).
+LOOP_KEYS = ("pipeline_periods", "deadlines", "missed_deadlines", "deadline_met_fraction", "longest_miss_run",
+             "first_missed_period", "answers", "late_answers", "latency_p50_s", "latency_p99_s", "latency_max_s",
+             "period_p50_s", "period_p99_s", "period_max_s", "jitter_p50_s", "jitter_p99_s", "jitter_max_s",
+             "watchdog_faults", "watchdog_recoveries", "watchdog_missed_periods", "rejected_commands",
+             "steps", "stepping_wall_s", "scheduling")
+
+
+def loop_summary(stats: dict) -> dict:
+    """The plant's live loop statistics (every answer in the latency, late ones included)."""
+    return {k: stats[k] for k in LOOP_KEYS if k in stats}
 
 
 def _diagnostic_value(text: str):
@@ -208,34 +294,33 @@ def _diagnostic_value(text: str):
     return text
 
 
-def run_cell(scenario_spec: str, mode: str = "lockstep", *, processes: bool = False, bag: str | Path | None = None,
-             controller: str | None = None, executor: str = "events", timeout_s: float | None = None) -> CellRun:
-    """Run a scenario on the node graph and summarise it from its bag."""
+def run_cell(scenario: str | Path | Scenario, mode: str = "lockstep", *, processes: bool = False,
+             bag: str | Path | None = None, overwrite: bool = False, controller: str | None = None,
+             executor: str = "events", timeout_s: float | None = None,
+             rt_priority: int = DEFAULT_RT_PRIORITY, pipeline_periods: int | None = None) -> CellRun:
+    """Run a scenario ('paper', a YAML path or a Scenario) on the node graph and summarise it from its
+    bag. ``bag``: the MCAP file (default :func:`default_bag_path`; an existing file is replaced only
+    with ``overwrite``); ``rt_priority``: SCHED_FIFO priority of the real-time cell's control path
+    (0: normal scheduling); ``pipeline_periods``: the pipeline depth d (None: the scenario's)."""
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-    spec = resolve_scenario_spec(scenario_spec)
-    scenario = load_scenario(spec)
+    if not isinstance(scenario, Scenario):
+        scenario = load_scenario(scenario)
     if controller:
         scenario = scenario.with_controller(controller)
-        with tempfile.NamedTemporaryFile("w", suffix=".yaml", delete=False, dir=None) as f:
-            yaml.safe_dump(dict(scenario.source), f)
-        spec = f.name
-    bag_path = Path(bag) if bag else default_bag_path(scenario, mode)
-    bag_path.parent.mkdir(parents=True, exist_ok=True)
-    if bag_path.exists():
-        bag_path.unlink()
-    params = node_parameters(scenario, spec, mode, bag_path, processes)
-    try:
-        if processes:
-            stats, counts = run_processes(scenario, params, timeout_s)
-        else:
-            stats, counts = run_in_process(scenario, params, mode, executor, timeout_s)
-    finally:
-        if controller:
-            os.unlink(spec)
+    bag_path = prepare_bag_path(bag if bag else default_bag_path(scenario, mode), overwrite or not bag)
+    params = node_parameters(scenario, mode, bag_path, processes)
+    d = scenario.pipeline_periods if pipeline_periods is None else PIPELINE_PERIODS.check(pipeline_periods)
+    for name, extra in realtime_parameters(scenario, mode, rt_priority, d).items():
+        params[name] = {**params[name], **extra}
+    if processes:
+        stats, counts = run_processes(scenario, params, timeout_s)
+    else:
+        stats, counts = run_in_process(scenario, params, mode, executor, timeout_s)
     from .bag.reader import read_run
     from .metrics import summarize
     record, info = read_run(bag_path)
     summary = {"scenario": scenario.name, "mode": mode,
-               **summarize(record, scenario.plant_params, scenario.planned_crossings(), scenario.controller)}
+               **summarize(record, scenario.plant_params, scenario.planned_crossings(), scenario.controller),
+               "loop": loop_summary(stats)}
     return CellRun(summary, bag_path, stats, counts or dict(info.get("counts", {})))

@@ -1,27 +1,24 @@
 """`fivebar`: the project's one command line.
 
     fivebar sim  --scenario paper|FILE.yaml [--controller multi|ctc] [--json]
-    fivebar cell --scenario paper|FILE.yaml --mode lockstep|realtime [--processes] [--bag PATH] [--json]
+    fivebar cell --scenario paper|FILE.yaml --mode lockstep|realtime [--processes] [--bag PATH [--overwrite]] [--json]
     fivebar sweep STUDY.yaml [--out DIR] [--scheduler ADDRESS] [--report DIR] [--rerun RUN]
     fivebar analyze BAG [--out DIR] | compare BAG_A BAG_B ... | replay BAG [--rate R | --lockstep] | bag recover IN OUT
+    fivebar view BAG [--out run.html] [--max-frames N]
 """
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
+from fivebar_msgs_py.realtime import DEFAULT_RT_PRIORITY, MAX_PRIORITY
+from fivebar_msgs_py.rules import Rule, RuleError
+from fivebar_sim.loop import PIPELINE_PERIODS
+
+from .bag.cli import add_commands, print_summary
 from .scenario import ScenarioError, load_scenario
 
 
-def print_summary(summary: dict, as_json: bool) -> None:
-    if as_json:
-        print(json.dumps(summary, indent=2))
-        return
-    width = max(len(k) for k in summary)
-    for key, value in summary.items():
-        text = f"{value:.6g}" if isinstance(value, float) else str(value)
-        print(f"{key:<{width}}  {text}")
 
 
 def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
@@ -29,6 +26,21 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--controller", choices=("multi", "ctc"),
                         help="override the scenario's controller (ctc: computed torque control alone)")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+
+
+def rule_type(rule: Rule):
+    """argparse ``type`` that checks a number with its quantity's one rule (fivebar_msgs_py.rules)."""
+    def parse(text: str):
+        try:
+            value = float(text) if not rule.integer else int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{rule.key}: must be {rule.text}, got {text!r}") from None
+        try:
+            return rule.check(value)
+        except RuleError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+    parse.__name__ = rule.key
+    return parse
 
 
 def scenario_from_args(args):
@@ -47,8 +59,8 @@ def cmd_cell(args) -> int:
     from .cell import ros_environment, run_cell
     import os
     os.environ.update(ros_environment())
-    run = run_cell(args.scenario, args.mode, processes=args.processes, bag=args.bag, controller=args.controller,
-                   executor=args.executor)
+    run = run_cell(scenario_from_args(args), args.mode, processes=args.processes, bag=args.bag,
+                   overwrite=args.overwrite, executor=args.executor, rt_priority=args.rt_priority, pipeline_periods=args.pipeline_periods)
     print_summary(run.summary, args.json)
     if not args.json:
         print(f"bag: {run.bag_path}", file=sys.stderr)
@@ -66,12 +78,22 @@ def build_parser() -> argparse.ArgumentParser:
     cell.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
                       help="lockstep: sim time, deterministic, as fast as the graph goes; realtime: 1 kHz wall clock")
     cell.add_argument("--processes", action="store_true", help="one process per node (default: one process)")
-    cell.add_argument("--bag", help="MCAP file to record (default bags/<scenario>-<controller>-<mode>.mcap)")
+    cell.add_argument("--bag", help="MCAP file to record (default bags/<scenario>-<controller>-<mode>.mcap, "
+                      "replaced by each run); an existing file is refused unless --overwrite")
+    cell.add_argument("--overwrite", action="store_true", help="replace the --bag file if it exists")
     cell.add_argument("--executor", choices=("events", "single"), default="events",
                       help="executor of the one-process cell (EventsExecutor by default)")
+    cell.add_argument("--rt-priority", type=int, default=DEFAULT_RT_PRIORITY, metavar="P",
+                      help=f"realtime mode: SCHED_FIFO priority of the control path (plant P, controllers and "
+                      f"supervisor P-1, trajectory generator P-2; recorder normal); 0: normal scheduling "
+                      f"(default {DEFAULT_RT_PRIORITY}, at most {MAX_PRIORITY})")
+    cell.add_argument("--pipeline-periods", type=rule_type(PIPELINE_PERIODS), metavar="D",
+                      help="pipeline depth d: the command answering sample k is applied at tick k + d "
+                      "(default: the scenario's pipeline_periods, 1)")
     cell.set_defaults(func=cmd_cell)
-    from .bag.cli import add_commands
     add_commands(sub)
+    from .view.cli import add_command as add_view_command
+    add_view_command(sub)
     from .study.cli import add_command as add_sweep_command
     add_sweep_command(sub)
     return parser
@@ -81,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (ScenarioError, ValueError, TimeoutError, RuntimeError) as exc:
+    except (ScenarioError, ValueError, TimeoutError, RuntimeError, OSError) as exc:
         print(f"fivebar {args.command}: error: {exc}", file=sys.stderr)
         return 2
 

@@ -3,10 +3,11 @@
     ros2 launch fivebar_control cell.launch.py [scenario:=paper|FILE.yaml] [mode:=lockstep|realtime]
         [bag:=FILE.mcap] [use_sim_time:=true|false] [namespace:=NS]
 
-Every node gets the parameters that `fivebar cell` gives it (fivebar_control.cell.node_parameters:
-the plant's truth, start pose and stop time come from the scenario; the controllers, generator and
-supervisor load the scenario themselves; the recorder writes ``bag``, by default
-bags/<scenario>-<controller>-<mode>.mcap under the current directory).
+Every node gets the parameters that `fivebar cell` gives it (fivebar_control.cell.node_parameters):
+its own typed parameters mapped from the scenario once (the plant its truth, start pose and stop time;
+the controllers their gains kp, kd and the model; the supervisor epsilon and the model; the generator
+its waypoints and durations), so no node reads the scenario file; the recorder writes ``bag``, by
+default bags/<scenario>-<controller>-<mode>.mcap under the current directory.
 
 mode=lockstep: the plant steps when the command for its last state arrives and publishes /clock;
 use_sim_time (default: true in lock-step, false in realtime) then puts every other node on that
@@ -34,12 +35,11 @@ MODES = ("lockstep", "realtime")
 
 def _cell_nodes(context, *args, **kwargs):
     """The six Node actions, with parameters computed from the scenario once the arguments are known."""
-    from fivebar_control.cell import default_bag_path, node_parameters, resolve_scenario_spec
+    from fivebar_control.cell import default_bag_path, node_parameters
     from fivebar_control.scenario import load_scenario
 
-    spec = resolve_scenario_spec(LaunchConfiguration("scenario").perform(context))
     mode = LaunchConfiguration("mode").perform(context)
-    scenario = load_scenario(spec)
+    scenario = load_scenario(LaunchConfiguration("scenario").perform(context))
     bag = LaunchConfiguration("bag").perform(context)
     bag_path = (Path(bag).expanduser() if bag else default_bag_path(scenario, mode)).absolute()
     bag_path.parent.mkdir(parents=True, exist_ok=True)
@@ -48,7 +48,7 @@ def _cell_nodes(context, *args, **kwargs):
         raise ValueError(f"use_sim_time must be true or false, got {use_sim_time!r}")
     namespace = LaunchConfiguration("namespace").perform(context)
 
-    params = node_parameters(scenario, spec, mode, bag_path, processes=True)
+    params = node_parameters(scenario, mode, bag_path, processes=True)
     nodes = []
     for package, executable, name in NODES:
         values = dict(params[name])

@@ -2,8 +2,9 @@
 descriptors, guarded subscriptions (:class:`InputGuard`), the executor choice and a spin loop that ends
 cleanly on SIGINT/SIGTERM (:class:`StopRequest`).
 
-rclpy 7.1.6's EventsExecutor hangs in ``spin()`` (measured here, docs/measured-here); a loop of
-``spin_once(timeout_sec=...)`` works and exits on signals, so that is the only way nodes are spun.
+rclpy 7.1.6's EventsExecutor hangs in ``spin()`` (measured on this machine, see the project's notes on
+its ROS wheels); a loop of ``spin_once(timeout_sec=...)`` works and exits on signals, so that is the
+only way nodes are spun.
 """
 from __future__ import annotations
 
@@ -26,13 +27,16 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 
 from . import layout, qos
+from .realtime import MAX_PRIORITY, SchedulingError, apply_scheduling, request_from_ros_args
+from .rules import Rule
 
 EXECUTORS = ("events", "single")
 
 
 @dataclasses.dataclass(frozen=True)
 class ParameterSpec:
-    """One node parameter: default, unit-bearing description, bounds, choices, read-only flag."""
+    """One node parameter: default, unit-bearing description, bounds, choices, read-only flag.
+    With ``rule`` (fivebar_msgs_py.rules), the bounds and the check are the quantity's one rule."""
 
     name: str
     default: Any
@@ -42,11 +46,20 @@ class ParameterSpec:
     choices: tuple | None = None
     read_only: bool = False
     check: Callable[[Any], str | None] | None = None  # extra rule: returns a reason or None
+    rule: Rule | None = None
+
+    @classmethod
+    def from_rule(cls, rule: Rule, default: Any, name: str | None = None, **kwargs) -> "ParameterSpec":
+        """The parameter ``name`` (default: the rule's key) of a quantity, bounded by its rule."""
+        return cls(name or rule.key, int(default) if rule.integer else float(default), rule.description,
+                   minimum=rule.minimum, maximum=rule.maximum, rule=rule, **kwargs)
 
     def problem(self, value: Any) -> str | None:
         """Why ``value`` is refused, or None."""
         if isinstance(self.default, bool) != isinstance(value, bool):
             return f"expected {type(self.default).__name__}, got {value!r}"
+        if self.rule is not None:
+            return self.rule.problem(value) or (self.check(value) if self.check else None)
         if isinstance(self.default, (int, float)) and not isinstance(self.default, bool):
             if not isinstance(value, (int, float)) or isinstance(value, bool):
                 return f"expected a number, got {value!r}"
@@ -237,6 +250,15 @@ class StopRequest:
         return ", ".join(signal.Signals(s).name for s in self.signals)
 
 
+#: ros2_control's convention: every node's scheduling, applied by run_nodes before rclpy.init (realtime.py).
+REALTIME_PARAMETERS = (
+    ParameterSpec("realtime_priority", 0, f"SCHED_FIFO priority of the node's process (1..{MAX_PRIORITY}; "
+                  "0: normal scheduling), set before rclpy starts", minimum=0, maximum=MAX_PRIORITY, read_only=True),
+    ParameterSpec("realtime_lock_memory", False, "lock the process's memory (mlockall)", read_only=True),
+    ParameterSpec("realtime_cpus", "", "CPU set of the process, e.g. '1' or '0-1' ('' = all)", read_only=True),
+)
+
+
 def make_executor(kind: str = "events", context=None):
     """EventsExecutor (fast; spin only with spin_once(timeout)) or SingleThreadedExecutor."""
     if kind == "events":
@@ -257,13 +279,22 @@ def run_nodes(factories: Iterable[Callable[[], Node]], args: list[str] | None = 
               executor: str = "events", until: Callable[[list[Node]], bool] | None = None) -> int:
     """Console-script main: init, build the nodes, spin until SIGINT/SIGTERM (once or twice, to the
     process or its group) or ``until(nodes)``, destroy the nodes, shut down. Returns an exit code:
-    0 after a signal or ``until``, 2 for a refused parameter."""
+    0 after a signal or ``until``, 2 for a refused parameter. The real-time scheduling
+    (:data:`REALTIME_PARAMETERS`, read from the command line) is set before rclpy creates a thread."""
+    factories = list(factories)
+    try:
+        apply_scheduling(request_from_ros_args(args, getattr(factories[0], "node_name", None) or None))
+    except SchedulingError as exc:
+        print(exc, file=sys.stderr)
+        return 2
     with StopRequest() as stop:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
         context = rclpy.get_default_context()
         nodes = []
         try:
             nodes = [f() for f in factories]
+            for n in nodes:
+                declare_parameters(n, [s for s in REALTIME_PARAMETERS if not n.has_parameter(s.name)])
             ex = make_executor(executor, context)
             for n in nodes:
                 ex.add_node(n)

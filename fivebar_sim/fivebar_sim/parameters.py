@@ -14,7 +14,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
 
-import yaml
+from fivebar_msgs_py.yamlfile import YamlInputError, read_yaml_file
 
 WORKING_MODES = {
     # (branch of leg 1, branch of leg 2): q_i1 = atan2(x - A_i1) + branch_i * acos(|x - A_i1| / 2l)
@@ -257,12 +257,13 @@ def nominal_parameter_path() -> Path:
 
 def load_parameters(path: str | Path | None = None,
                     overrides: Mapping[str, Mapping[str, Any]] | None = None) -> FiveBarParameters:
-    """Read a parameter YAML (default: the nominal file) and apply nested ``overrides``."""
+    """Read a parameter YAML (default: the nominal file; a regular, size-capped file, fivebar_msgs_py.yamlfile)
+    and apply nested ``overrides``."""
     path = Path(path) if path is not None else nominal_parameter_path()
     try:
-        data = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        raise ParameterError(f"{path}: cannot read parameter file: {exc}") from exc
+        data = read_yaml_file(path, "parameter file")
+    except YamlInputError as exc:
+        raise ParameterError(f"{path}: cannot read parameter file: {exc}") from None
     if overrides:
         data = _merge(_with_optional_keys(data), overrides)
     return FiveBarParameters.from_mapping(data)
@@ -287,7 +288,9 @@ def _merge(base: Any, over: Mapping[str, Any], prefix: str = "") -> dict[str, An
         name = f"{prefix}{key}"
         if key not in out:
             raise ParameterError(f"{name}: unknown parameter")
-        if isinstance(value, Mapping):
+        if isinstance(value, Mapping) or isinstance(out[key], Mapping):
+            if not isinstance(value, Mapping):
+                raise ParameterError(f"{name}: a section: expected a mapping of overrides, got {value!r:.80}")
             out[key] = _merge(out[key], value, prefix=f"{name}.")
         else:
             out[key] = value

@@ -1,49 +1,43 @@
-"""Wiring shared by the control nodes: the scenario parameter, state samples and stamp joins."""
+"""Wiring shared by the control nodes: the controller's model parameters, state samples and stamp joins.
+
+Every control node declares the controller's model as ``model.<section>.<key>`` and
+``model_error.<scale>`` (fivebar_control.node_parameters) and builds it with :func:`node_model`.
+Defaults of every parameter: the built-in paper scenario, so a node run alone runs the paper's setup.
+"""
 from __future__ import annotations
 
-import functools
-import os
-
-from fivebar_msgs_py import layout, qos, wire
-from fivebar_msgs_py.node_tools import InputGuard, ParameterRefused, ParameterSpec
+from fivebar_msgs_py import layout, qos, rules, wire
+from fivebar_msgs_py.convert import desired_values
+from fivebar_msgs_py.node_tools import InputGuard, ParameterRefused, ParameterSpec, declare_parameters
+from fivebar_sim.parameters import FiveBarParameters, ParameterError
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 
-from ..scenario import Scenario, ScenarioError, load_scenario
+from ..model import ControlModel
+from ..node_parameters import MODEL_ERROR_PREFIX, MODEL_PREFIX, nest, scenario_parameters
+from ..scenario import MODEL_ERROR_KEYS, load_scenario, model_with_error
+from ..trajectory import DesiredMotion
+
+#: Every node's parameters for the built-in paper scenario: the defaults of the node parameters.
+PAPER_DEFAULTS = scenario_parameters(load_scenario("paper"))
+
+#: The controller's model (read-only): ``model.*`` as in the parameter file, ``model_error.*`` factors.
+MODEL_PARAMETERS = tuple(
+    ParameterSpec(name, value, f"controller model: {name[len(MODEL_PREFIX) + 1:]} (SI units, as in the "
+                  "parameter file)", read_only=True)
+    for name, value in PAPER_DEFAULTS["supervisor"].items() if name.startswith(MODEL_PREFIX + ".")
+) + tuple(ParameterSpec.from_rule(rules.MODEL_ERROR_SCALE, 1.0, f"{MODEL_ERROR_PREFIX}.{key}", read_only=True)
+          for key in MODEL_ERROR_KEYS)
 
 
-@functools.lru_cache(maxsize=16)
-def _load(spec: str, mtime_ns: int) -> Scenario:
-    return load_scenario(spec)
-
-
-def cached_scenario(spec: str) -> Scenario:
-    """load_scenario, once per file version (the nodes of a one-process cell share it)."""
+def node_model(node: Node, values: dict) -> FiveBarParameters:
+    """The controller's model from the node's ``model.*`` and ``model_error.*`` parameter values."""
     try:
-        mtime = os.stat(spec).st_mtime_ns
-    except OSError:
-        mtime = 0  # a built-in name, or a missing file that load_scenario will report
-    return _load(spec, mtime)
-
-
-def _scenario_problem(spec: str) -> str | None:
-    try:
-        cached_scenario(spec)
-    except ScenarioError as exc:
-        return str(exc)
-    return None
-
-
-SCENARIO_PARAMETER = ParameterSpec(
-    "scenario", "paper", "scenario: 'paper' or a YAML file (waypoints, gains, epsilon, model error)",
-    read_only=True, check=_scenario_problem)
-
-
-def node_scenario(values: dict) -> Scenario:
-    try:
-        return cached_scenario(values["scenario"])
-    except ScenarioError as exc:  # pragma: no cover - refused by the parameter check first
-        raise ParameterRefused(str(exc)) from None
+        base = FiveBarParameters.from_mapping(nest(values, MODEL_PREFIX))
+    except ParameterError as exc:
+        raise ParameterRefused(f"{node.get_name()}: parameter {MODEL_PREFIX}.{exc}") from None
+    return model_with_error(base, nest(values, MODEL_ERROR_PREFIX))
 
 
 class StampJoin:
@@ -96,3 +90,41 @@ class SampleJoinNode(Node):
     def _on_state(self, data: bytes) -> None:
         stamp, position, velocity, _ = wire.decode_joint_state(data)
         self.offer(stamp, "state", (position, velocity))
+
+
+class CandidateNode(SampleJoinNode):
+    """Shared shell of ctc_controller and vc_controller: join (state, desired) by stamp -> law -> candidate
+    on ``topic`` (layout.COMMAND_FIELDS, stamped with the state's stamp). Parameters: the law's gains
+    ``kp`` [1/s^2] and ``kd`` [1/s] (settable at run time; the next sample uses them) and the model."""
+
+    node_name = ""
+    topic = ""
+
+    def make_law(self, model: ControlModel, kp: float, kd: float):
+        raise NotImplementedError
+
+    def __init__(self, **kwargs):
+        super().__init__(self.node_name, ("state", "desired"), **kwargs)
+        defaults = PAPER_DEFAULTS[self.node_name]
+        values = declare_parameters(self, (
+            ParameterSpec.from_rule(rules.KP, defaults["kp"]),
+            ParameterSpec.from_rule(rules.KD, defaults["kd"]),
+        ) + MODEL_PARAMETERS, on_change=self._parameter_changed)
+        self.model = ControlModel(node_model(self, values))
+        self.law = self.make_law(self.model, values["kp"], values["kd"])
+        self.pub = self.create_publisher(Float64MultiArray, self.topic, qos.STREAM)
+        self.inputs.subscribe(Float64MultiArray, layout.DESIRED_MOTION, self._on_desired, qos.STREAM)
+
+    def _parameter_changed(self, name: str, value) -> None:
+        if name in ("kp", "kd"):
+            self.law = self.make_law(self.model, self.get_parameter("kp").value, self.get_parameter("kd").value)
+
+    def _on_desired(self, data: bytes) -> None:
+        pos, vel, acc, point, tangent, segment, stamp = desired_values(wire.decode_array(data))
+        self.offer(stamp, "desired", DesiredMotion(pos, vel, acc, point, tangent, segment))
+
+    def on_sample(self, stamp: int, parts: dict) -> None:
+        position, velocity = parts["state"]
+        s = self.model.state(position, velocity)
+        torque = self.law.torque(s, self.model.terms(s), parts["desired"])
+        self.pub.publish(wire.encode_command(torque, stamp))

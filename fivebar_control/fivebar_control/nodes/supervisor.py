@@ -2,28 +2,39 @@
 
 For each state sample it waits for the candidates computed from that same sample (ctc/command and
 vc/command with the sample's stamp), publishes supervisor/status (layout.SUPERVISOR_FIELDS) and the
-command u = sigma u_vc + (1 - sigma) u_ctc. With the scenario's controller 'ctc', sigma = 0 and only
+command u = sigma u_vc + (1 - sigma) u_ctc. With the parameter controller 'ctc', sigma = 0 and only
 the CTC candidate is awaited. A blend with no finite answer is not sent (the plant's watchdog acts).
+Parameters: epsilon (settable at run time, e.g. ``ros2 param set supervisor epsilon 0.05``: the next
+sample uses it), controller (multi | ctc), model.*, model_error.*.
 """
 from __future__ import annotations
 
-from fivebar_msgs_py import layout, qos, wire
+from fivebar_msgs_py import layout, qos, rules, wire
 from fivebar_msgs_py.convert import MessageError, command_fields
-from fivebar_msgs_py.node_tools import declare_parameters, run_nodes
+from fivebar_msgs_py.node_tools import ParameterSpec, declare_parameters, run_nodes
 from std_msgs.msg import Float64MultiArray
 
 from ..model import ControlModel
-from ..supervisor import NoFiniteCommandError, Supervisor, blend
-from .common import SCENARIO_PARAMETER, SampleJoinNode, StampJoin, node_scenario
+from ..supervisor import CONTROLLERS, NoFiniteCommandError, Supervisor, blend
+from .common import MODEL_PARAMETERS, PAPER_DEFAULTS, SampleJoinNode, StampJoin, node_model
+
+PARAMETERS = (
+    ParameterSpec.from_rule(rules.EPSILON, PAPER_DEFAULTS["supervisor"]["epsilon"]),
+    ParameterSpec("controller", PAPER_DEFAULTS["supervisor"]["controller"],
+                  "multi: blend CTC and VC by sigma; ctc: the CTC alone (sigma = 0)", choices=CONTROLLERS,
+                  read_only=True),
+) + MODEL_PARAMETERS
 
 
 class SupervisorNode(SampleJoinNode):
+    node_name = "supervisor"
+
     def __init__(self, **kwargs):
-        super().__init__("supervisor", ("state", "ctc", "vc"), **kwargs)
-        scenario = node_scenario(declare_parameters(self, (SCENARIO_PARAMETER,)))
-        self.model = ControlModel(scenario.model_params)
-        self.supervisor = Supervisor(scenario.gains.epsilon, scenario.controller)
-        self.ctc_only = scenario.controller == "ctc"
+        super().__init__(self.node_name, ("state", "ctc", "vc"), **kwargs)
+        values = declare_parameters(self, PARAMETERS, on_change=self._parameter_changed)
+        self.model = ControlModel(node_model(self, values))
+        self.supervisor = Supervisor(values["epsilon"], values["controller"])
+        self.ctc_only = values["controller"] == "ctc"
         if self.ctc_only:
             self.join = StampJoin(("state", "ctc"))
         self.no_finite = 0
@@ -34,6 +45,10 @@ class SupervisorNode(SampleJoinNode):
         if not self.ctc_only:
             self.inputs.subscribe(Float64MultiArray, layout.VC_COMMAND, lambda m: self._on_candidate("vc", m),
                                   qos.STREAM)
+
+    def _parameter_changed(self, name: str, value) -> None:
+        if name == "epsilon":
+            self.supervisor.epsilon = float(value)
 
     def _on_candidate(self, key: str, data: bytes) -> None:
         torque, stamp = command_fields(wire.decode_array(data), allow_non_finite=True)

@@ -1,73 +1,86 @@
 """`trajectory_generator` node: the desired platform motion for every state sample.
 
-On each joint_states sample (stamp t) it publishes desired_motion for t (layout.DESIRED_FIELDS),
-the plan's time origin being the first sample. The waypoints come from the scenario, or from the
-`waypoints` parameter ([x0, y0, x1, y1, ...] in metres, the first is the start) with
-`segment_duration_s` (0: the scenario's). The plan (waypoints) is latched on planned_path.
-A geometry_msgs/PointStamped on `goal` adds a quintic segment (Planner.add_goal); an infeasible
-goal is refused with a logged reason and the running motion is not disturbed.
+The desired motion is a function of time only, so it is published one period ahead: on each
+joint_states sample (stamp t) it publishes desired_motion (layout.DESIRED_FIELDS) for the next sample,
+t + `control_period_s` (and for t itself first when t was not announced: the first sample, or one after
+the plant skipped periods), none beyond `stop_time_s`. The controllers then find it waiting and the
+chain of each period is plant -> controllers -> supervisor -> plant. The plan's time origin is the
+first sample. The plan is planned with the controller's model
+(model.*, model_error.*) through the `waypoints` parameter ([x0, y0, x1, y1, ...] in metres, the first
+is the start) with `segment_duration_s` (one value for every segment, or one per segment); it is
+latched on planned_path. A geometry_msgs/PointStamped on `goal` adds a quintic segment
+(Planner.add_goal); a goal that is infeasible or that goals.goal_problem refuses (outside the
+working mode's workspace, on the Type 2 locus or in the VC band of the supervisor's `epsilon`) is
+refused with a logged reason and the running motion is not disturbed.
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from fivebar_msgs_py import layout, qos, wire
+from fivebar_msgs_py import layout, qos, rules, wire
 from fivebar_msgs_py.convert import planned_path_msg
+from fivebar_msgs_py.layout import array_stamp
 from fivebar_msgs_py.node_tools import InputGuard, ParameterRefused, ParameterSpec, declare_parameters, run_nodes
+from fivebar_sim.kinematics import FiveBarKinematics
 from geometry_msgs.msg import PointStamped, PoseArray
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
+from ..goals import goal_problem
 from ..metrics import platform_positions
 from ..planner import Planner
+from ..scenario import ScenarioError, check_segment_durations, check_waypoints
 from ..trajectory import TrajectoryError
-from .common import SCENARIO_PARAMETER, node_scenario
+from .common import MODEL_PARAMETERS, PAPER_DEFAULTS, node_model
 
+_DEFAULTS = PAPER_DEFAULTS["trajectory_generator"]
 PARAMETERS = (
-    SCENARIO_PARAMETER,
-    ParameterSpec("goal_segment_duration_s", 0.4, "duration of a segment planned to a run-time goal [s]",
-                  minimum=0.01, maximum=600.0),
-    ParameterSpec("segment_duration_s", 0.0, "duration of each segment of `waypoints` [s] (0: the scenario's)",
-                  minimum=0.0, maximum=600.0, read_only=True),
-)
+    ParameterSpec("waypoints", _DEFAULTS["waypoints"], "[x0, y0, x1, y1, ...] in metres, the first is the start",
+                  read_only=True),
+    ParameterSpec("segment_duration_s", _DEFAULTS["segment_duration_s"],
+                  "duration of each segment of `waypoints` [s]: one value for all, or one per segment",
+                  read_only=True),
+    ParameterSpec.from_rule(rules.SEGMENT_DURATION_S, 0.4, "goal_segment_duration_s"),
+    ParameterSpec.from_rule(rules.EPSILON, _DEFAULTS["epsilon"]),
+    ParameterSpec.from_rule(rules.CONTROL_PERIOD_S, 1e-3, read_only=True),
+    ParameterSpec.from_rule(rules.STOP_TIME_S, 0.0, read_only=True),
+) + MODEL_PARAMETERS
 
 
-def waypoints_parameter(node: Node) -> list[tuple[float, float]] | None:
-    """The optional `waypoints` parameter as (x, y) pairs, or None when not given."""
-    value = node.declare_parameter(
-        "waypoints", Parameter.Type.DOUBLE_ARRAY,
-        ParameterDescriptor(description="[x0, y0, x1, y1, ...] in metres, the first is the start; "
-                            "empty: the scenario's waypoints", read_only=True)).value
-    if value is None or len(value) == 0:
-        return None
-    if len(value) % 2 or len(value) < 4:
-        raise ParameterRefused(f"trajectory_generator: parameter 'waypoints' refused: need x, y pairs for at "
-                               f"least two points, got {len(value)} values")
-    return [(float(value[i]), float(value[i + 1])) for i in range(0, len(value), 2)]
+def plan_parameters(values: dict) -> tuple[tuple, tuple]:
+    """(waypoints as (x, y) pairs, one duration per segment) from the parameter values; ScenarioError
+    (the scenario's own rules for both keys) when refused."""
+    flat = list(values["waypoints"])
+    if len(flat) % 2:
+        raise ScenarioError(f"waypoints: need x, y pairs, got {len(flat)} values")
+    waypoints = check_waypoints([flat[i:i + 2] for i in range(0, len(flat), 2)])
+    durations = list(values["segment_duration_s"])
+    return waypoints, check_segment_durations(durations[0] if len(durations) == 1 else durations,
+                                              len(waypoints) - 1)
 
 
 class TrajectoryGeneratorNode(Node):
+    node_name = "trajectory_generator"
+
     def __init__(self, **kwargs):
-        super().__init__("trajectory_generator", **kwargs)
+        super().__init__(self.node_name, **kwargs)
         values = declare_parameters(self, PARAMETERS)
-        scenario = node_scenario(values)
-        waypoints = waypoints_parameter(self) or scenario.waypoints
-        durations = values["segment_duration_s"] or scenario.segment_duration_s
+        model = node_model(self, values)
         try:
-            self.planner = Planner(scenario.plant_params, waypoints, durations)
-        except TrajectoryError as exc:
+            self.planner = Planner(model, *plan_parameters(values))
+        except (ScenarioError, TrajectoryError) as exc:
             raise ParameterRefused(f"trajectory_generator: waypoints refused: {exc}") from None
-        self.kin = scenario.trajectory().kin
+        self.kin = FiveBarKinematics(model)
+        self.period_ns = int(round(values["control_period_s"] * 1e9))
+        self.stop_time_s = values["stop_time_s"]
+        self.next_stamp_ns = None       # the stamp announced ahead
         self.origin_ns = None
         self.last_stamp_ns = None
         self.last_position = None
         self.refused_goals = 0
+        self.last_refusal = ""
         self.pub_desired = self.create_publisher(Float64MultiArray, layout.DESIRED_MOTION, qos.STREAM)
         self.pub_path = self.create_publisher(PoseArray, layout.PLANNED_PATH, qos.LATCHED)
         self.inputs = InputGuard(self)
@@ -87,14 +100,23 @@ class TrajectoryGeneratorNode(Node):
             self.origin_ns = stamp
         self.last_stamp_ns = stamp
         self.last_position = position
-        self.pub_desired.publish(wire.encode_desired(self.planner.sample(self.plan_time_s(stamp)), stamp))
+        if stamp != self.next_stamp_ns:
+            self.pub_desired.publish(wire.encode_desired(self.planner.sample(self.plan_time_s(stamp)), stamp))
+        # the plant's stamps are origin + k period, the origin exact in a float64 (array_stamp): the next
+        # one as the controllers will decode it
+        k = round((stamp - self.origin_ns) / self.period_ns)
+        self.next_stamp_ns = array_stamp(self.origin_ns + (k + 1) * self.period_ns)
+        t_next = self.plan_time_s(self.next_stamp_ns)
+        if self.stop_time_s == 0.0 or t_next < self.stop_time_s + 0.5 * self.period_ns * 1e-9:
+            self.pub_desired.publish(wire.encode_desired(self.planner.sample(t_next), self.next_stamp_ns))
 
     def _on_goal(self, data: bytes) -> None:
         msg = deserialize_message(data, PointStamped)
         goal = (msg.point.x, msg.point.y)
         try:
-            if not all(math.isfinite(v) for v in goal):
-                raise TrajectoryError(f"goal {list(goal)} refused: non-finite coordinate")
+            reason = goal_problem(self.kin, goal, self.get_parameter("epsilon").value)
+            if reason:
+                raise TrajectoryError(f"goal {list(goal)} refused: {reason}")
             if self.last_position is None:
                 raise TrajectoryError(f"goal {list(goal)} refused: no joint_states received yet")
             platform = platform_positions(self.kin, np.array(self.last_position)[None, :])[0]
@@ -102,7 +124,8 @@ class TrajectoryGeneratorNode(Node):
                                           self.plan_time_s(self.last_stamp_ns), platform)
         except TrajectoryError as exc:
             self.refused_goals += 1
-            self.get_logger().error(str(exc))
+            self.last_refusal = str(exc)
+            self.get_logger().error(self.last_refusal)
             return
         self.get_logger().info(f"goal ({goal[0]:.4f}, {goal[1]:.4f}) m planned from "
                                f"t = {piece.segments[0].start_time_s:.3f} s")
