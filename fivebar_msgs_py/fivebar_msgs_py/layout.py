@@ -10,7 +10,6 @@ from __future__ import annotations
 
 #: Joints in every sensor_msgs/JointState of the cell: actuated first, then the passive ones (eq. 40).
 JOINT_NAMES = ("q11", "q21", "q12", "q22", "q13")
-ACTUATED_JOINTS = ("q11", "q21")
 IMU_FRAME = "platform_imu"      # at A13, on chain 1's distal link, z up
 WORLD_FRAME = "base"            # origin midway between A11 and A21, x towards A21, z up
 
