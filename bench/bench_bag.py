@@ -17,6 +17,7 @@ os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
 
 import argparse  # noqa: E402
 import dataclasses  # noqa: E402
+import sys  # noqa: E402
 import gc  # noqa: E402
 import json  # noqa: E402
 import tempfile  # noqa: E402
@@ -31,7 +32,8 @@ FIXED = ("sensor_msgs/msg/JointState", "sensor_msgs/msg/Imu", "std_msgs/msg/Floa
 
 
 def build_bag(path: Path, repeat: int) -> int:
-    from fivebar_control.bag.synthetic import write_record_bag
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))   # the synthetic bag fixture
+    from bag_synthetic import write_record_bag
     from fivebar_control.headless import run_scenario
     from fivebar_control.metrics import RunRecord
     from fivebar_control.scenario import load_scenario

@@ -20,8 +20,8 @@ from rosgraph_msgs.msg import Clock
 from fivebar_msgs_py import convert, layout
 from fivebar_sim.kinematics import FiveBarKinematics
 
-from ..metrics import RunRecord, inverse_condition_numbers
-from .writer import CELL_METADATA, BagWriter
+from fivebar_control.metrics import RunRecord, inverse_condition_numbers
+from fivebar_control.bag.writer import CELL_METADATA, BagWriter
 
 #: Receive delay of each topic after the sample instant [ns] in a synthetic bag.
 LOG_DELAYS_NS = {layout.CLOCK: 0, layout.JOINT_STATES: 20_000, layout.IMU: 25_000, layout.DESIRED_MOTION: 60_000,

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from fivebar_control.bag.reader import BagError, read_bag, read_run
-from fivebar_control.bag.synthetic import write_record_bag
+from bag_synthetic import write_record_bag
 from fivebar_control.bag.writer import BagWriter
 from fivebar_control.headless import run_scenario
 from fivebar_control.metrics import summarize
@@ -45,14 +45,14 @@ def test_read_run_summary_equals_the_live_summary(paper, paper_bag):
     for name in ("joint_position", "joint_velocity", "applied_torque", "command", "imu_acceleration",
                  "desired_position", "desired_velocity", "desired_acceleration", "sigma"):
         np.testing.assert_array_equal(getattr(got, name), getattr(rec, name), err_msg=name)
-    assert info["complete"] and not info["truncated"] and info["unread_s"] == 0.0
-    assert info["missing"] == {layout.IMU: 0, layout.COMMAND: 0, layout.DESIRED_MOTION: 0,
+    assert info.complete and not info.truncated and info.unread_s == 0.0
+    assert info.missing == {layout.IMU: 0, layout.COMMAND: 0, layout.DESIRED_MOTION: 0,
                                layout.SUPERVISOR_STATUS: 0}
-    assert info["topics"]["/joint_states"]["count"] == len(rec)
-    assert info["controller"] == "multi" and info["mode"] == "lockstep" and info["scenario_name"] == "paper"
-    assert info["planned_waypoints"] == [tuple(map(float, p)) for p in sc.waypoints]
-    assert info["scenario"]["segment_duration_s"] == 0.4
-    assert info["parameters"]["geometry"]["link_length_m"] == sc.plant_params.link_length_m
+    assert info.topics["/joint_states"]["count"] == len(rec)
+    assert info.controller == "multi" and info.mode == "lockstep" and info.scenario_name == "paper"
+    assert info.planned_waypoints == [tuple(map(float, p)) for p in sc.waypoints]
+    assert info.scenario["segment_duration_s"] == 0.4
+    assert info.parameters["geometry"]["link_length_m"] == sc.plant_params.link_length_m
 
 
 def _mcap_ros2_messages(path):
@@ -157,7 +157,7 @@ def test_missing_and_duplicate_samples_are_held_and_counted(short, tmp_path):
     w.write("/command", serialize_message(convert.command_msg((5.0, 5.0), 123)), 2 * 10**18, 123)
     w.finish()
     got, info = read_run(path)
-    assert len(got) == len(rec) and info["duplicates"] == 1
+    assert len(got) == len(rec) and info.duplicates == 1
     np.testing.assert_array_equal(got.joint_position[0], rec.joint_position[0])  # the first one is kept
     # now drop rows from command and imu: write a bag with only part of the commands
     path2 = tmp_path / "nocmd.mcap"
@@ -169,7 +169,7 @@ def test_missing_and_duplicate_samples_are_held_and_counted(short, tmp_path):
         w.write("/command", serialize_message(convert.command_msg(rec.command[k], int(stamps[k]))), 10**18 + k, int(stamps[k]))
     w.finish()
     got, info = read_run(path2)
-    assert info["missing"][layout.COMMAND] == len(rec) // 2
+    assert info.missing[layout.COMMAND] == len(rec) // 2
     np.testing.assert_array_equal(got.command[1::2], rec.command[0:len(rec) - 1:2])  # held
     np.testing.assert_array_equal(got.command[0::2], rec.command[0::2])
 
@@ -179,7 +179,7 @@ def test_namespaced_cell(short, tmp_path):
     path = tmp_path / "ns.mcap"
     write_record_bag(path, rec, sc, namespace="/cell2")
     got, info = read_run(path)
-    assert info["namespace"] == "/cell2" and "/cell2/joint_states" in info["topics"] and "/clock" in info["topics"]
+    assert info.namespace == "/cell2" and "/cell2/joint_states" in info.topics and "/clock" in info.topics
     assert summarize(got, sc.plant_params, 2, "multi") == summarize(rec, sc.plant_params, 2, "multi")
 
 
@@ -245,7 +245,7 @@ def test_wall_clock_stamps_beyond_2_53_still_join(short, tmp_path):
     assert not np.array_equal(bag.topics["/command"].fields["data"][:, 2].astype(np.int64),
                               bag.topics["/joint_states"].fields["stamp_ns"])     # really rounded
     got, info = read_run(path)
-    assert all(v == 0 for v in info["missing"].values()), info["missing"]
+    assert all(v == 0 for v in info.missing.values()), info.missing
     np.testing.assert_array_equal(got.command, rec.command)
     np.testing.assert_array_equal(got.sigma, rec.sigma)
     a = summarize(got, sc.plant_params, 2, "multi")

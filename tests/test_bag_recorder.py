@@ -53,7 +53,6 @@ def test_recorder_writes_what_the_cell_publishes(ctx, tmp_path):
     _spin(ex, ctx, lambda: False, 0.2)
     traj = sc.trajectory()
     stamps = np.round(rec.time_s * 1e9).astype(np.int64)
-    t_start = time.time_ns()
     for k in range(n):
         s = int(stamps[k])
         pubs[layout.JOINT_STATES].publish(convert.joint_state_msg(s, rec.joint_position[k], rec.joint_velocity[k],
@@ -76,18 +75,25 @@ def test_recorder_writes_what_the_cell_publishes(ctx, tmp_path):
     pub.destroy_node()
 
     got, info = read_run(path)
-    assert info["complete"] and len(got) == n and all(v == 0 for v in info["missing"].values())
+    assert info.complete and len(got) == n and all(v == 0 for v in info.missing.values())
     np.testing.assert_array_equal(got.joint_position, rec.joint_position[:n])
     np.testing.assert_array_equal(got.command, rec.command[:n])
     np.testing.assert_array_equal(got.sigma, rec.sigma[:n])
     np.testing.assert_array_equal(got.desired_position, rec.desired_position[:n])
-    assert info["scenario_name"] == "short" and info["scenario"]["segment_duration_s"] == 0.4
-    assert info["planned_waypoints"] == [tuple(map(float, p)) for p in sc.waypoints]
+    assert info.scenario_name == "short" and info.scenario["segment_duration_s"] == 0.4
+    assert info.planned_waypoints == [tuple(map(float, p)) for p in sc.waypoints]
     bag = read_bag(path)
     js, cmd = bag.topics["/joint_states"], bag.topics["/command"]
     np.testing.assert_array_equal(js.publish_time, stamps[:n])     # publish time = source stamp
     np.testing.assert_array_equal(cmd.publish_time, stamps[:n])    # = state_stamp_ns of the array
-    assert np.all(np.diff(js.log_time) >= 0) and js.log_time[0] >= t_start  # receive times
+    # a lock-step run (metadata mode: lockstep): the log times are the sim stamps, and the bag says so
+    np.testing.assert_array_equal(js.log_time, stamps[:n])
+    assert bag.metadata["fivebar_writer"]["log_time"] == "sim"
+    rosbag2 = yaml.safe_load(bag.metadata["rosbag2"]["serialized_metadata"])
+    assert rosbag2["custom_data"] == {"fivebar_log_time": "sim"} and rosbag2["ros_distro"]
+    assert {t["topic_metadata"]["name"]: t["message_count"] for t in rosbag2["topics_with_message_count"]} == \
+        {t: d.count for t, d in bag.topics.items()}
+    assert rosbag2["starting_time"]["nanoseconds_since_epoch"] == 0 and rosbag2["message_count"] == 5 * n + 1
     assert js.type_hash == type_hash("sensor_msgs/msg/JointState")          # from the graph
     offered = yaml.safe_load(bag.topics["/planned_path"].qos)
     assert offered[0]["durability"] == "transient_local" and offered[0]["reliability"] == "reliable"
@@ -128,9 +134,10 @@ def test_recorder_parameters(ctx, tmp_path):
 RECORDER_MAIN = "import sys; from fivebar_control.nodes.recorder import main; sys.exit(main(sys.argv[1:]))"
 
 
-@pytest.mark.parametrize("sig", ["SIGINT", "SIGKILL"])
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM", "SIGKILL"])
 def test_recorder_process_stopped_or_killed(ctx, tmp_path, sig):
-    """The recorder's main() in its own process: SIGINT closes the file; SIGKILL loses at most ~a flush."""
+    """The recorder's main() in its own process: SIGINT and SIGTERM close the file with every message
+    received (exit 0); SIGKILL loses at most ~a flush."""
     import os
     import signal
     import subprocess
@@ -155,7 +162,7 @@ def test_recorder_process_stopped_or_killed(ctx, tmp_path, sig):
         _spin(ex, ctx, lambda: False, 0.1)
         stop_ns = time.time_ns()
         proc.send_signal(getattr(signal, sig))
-        assert proc.wait(timeout=10) in (0, -signal.SIGKILL)
+        assert proc.wait(timeout=10) == (-signal.SIGKILL if sig == "SIGKILL" else 0), proc.stderr.read().decode()
     finally:
         if proc.poll() is None:
             os.kill(proc.pid, signal.SIGKILL)
@@ -164,8 +171,8 @@ def test_recorder_process_stopped_or_killed(ctx, tmp_path, sig):
     bag = read_bag(path)
     js = bag.topics["/joint_states"]
     np.testing.assert_array_equal(js.fields["stamp_ns"], np.arange(js.count))    # a gap-free prefix
-    if sig == "SIGINT":
-        assert bag.report.complete and js.count == k, proc.stderr.read().decode()
+    if sig != "SIGKILL":
+        assert bag.report.complete and not bag.report.damaged and js.count == k
     else:
         assert bag.report.truncated and js.count > 0
         assert (stop_ns - js.log_time[-1]) * 1e-9 < 0.2 + 0.5   # flush period + scheduling slack

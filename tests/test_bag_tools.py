@@ -8,14 +8,14 @@ import pytest
 import rclpy
 
 from fivebar_control.bag import cli
-from fivebar_control.bag.analyze import type2_locus
+from fivebar_control.bag.figures import type2_locus
 from fivebar_control.bag.reader import BagError
 from fivebar_control.bag.replay import replay
-from fivebar_control.bag.synthetic import write_record_bag
+from bag_synthetic import LOG_DELAYS_NS, write_record_bag
 from fivebar_control.headless import simulate
 from fivebar_control.metrics import RunRecord
 from fivebar_control.scenario import scenario_from_mapping
-from fivebar_msgs_py import layout, qos
+from fivebar_msgs_py import layout, qos, wire
 
 SHORT = {"name": "short", "waypoints": [[0.0, 0.15], [0.0, 0.035], [0.0, 0.15]], "segment_duration_s": 0.4,
          "controller": "multi", "hold_s": 0.05}
@@ -60,7 +60,15 @@ def test_analyze_of_a_cell_bag_equals_the_cells_summary(tmp_path):
     run = run_cell(str(spec), "lockstep", bag=tmp_path / "cell.mcap")
     out = tmp_path / "analysis"
     assert cli.main(["analyze", str(run.bag_path), "--out", str(out)]) == 0
-    assert json.loads((out / "summary.json").read_text()) == run.summary
+    summary = json.loads((out / "summary.json").read_text())
+    loop, live_loop = summary.pop("loop"), dict(run.summary)
+    live_loop = live_loop.pop("loop")
+    assert summary == {k: v for k, v in run.summary.items() if k != "loop"}
+    # every loop figure of the live summary is the plant's last diagnostics report, read from the bag
+    shared = sorted(set(loop) & set(live_loop))
+    assert len(shared) >= 0.9 * len(live_loop), sorted(set(live_loop) - set(loop))
+    assert json.dumps([loop[k] for k in shared]) == json.dumps([live_loop[k] for k in shared])   # NaN == NaN
+    assert loop["deadlines"] == live_loop["deadlines"] > 0 and loop["steps"] == live_loop["steps"]
     assert run.summary["crossings_done"] == 1
 
 
@@ -69,14 +77,56 @@ def test_realtime_bag_gets_timing_figure_and_compare(runs, capsys):
     out = d / "ctc_analysis"
     assert cli.main(["analyze", str(d / "ctc.mcap"), "--out", str(out)]) == 0
     assert (out / "timing.png").exists()
-    assert json.loads((out / "summary.json").read_text()) == live_ctc
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary.pop("loop_recorded")["deadlines"] == len(rec) - 1     # real time: the recorded loop
+    assert summary == live_ctc
     cmp_out = d / "cmp"
     capsys.readouterr()
     assert cli.main(["compare", str(d / "multi.mcap"), str(d / "ctc.mcap"), "--out", str(cmp_out)]) == 0
     table = json.loads((cmp_out / "compare.json").read_text())
-    assert table == {"multi": live, "ctc": live_ctc}
+    assert table["multi"] == live and {k: v for k, v in table["ctc"].items() if k != "loop_recorded"} == live_ctc
     assert (cmp_out / "torques.png").exists() and "| controller | multi | ctc |" in (cmp_out / "compare.md").read_text()
     assert "crossings_done" in capsys.readouterr().out
+
+
+START_NS = 1_700_000_000_000_000_000
+
+
+def _realtime_bag(path, sc, rec, answers):
+    """A real-time bag (wall-clock stamps) whose commands are ``answers``: {row: [delay_ns, ...]}."""
+    w = write_record_bag(path, rec, sc, mode="realtime", finish=False, stamp_offset_ns=START_NS,
+                         topics=[t for t in layout.MESSAGE_TYPES if t != layout.COMMAND])
+    w.add_topic("/command", layout.MESSAGE_TYPES[layout.COMMAND])
+    stamps = np.round(rec.time_s * 1e9).astype(np.int64) + START_NS
+    for k, delays in sorted(answers.items()):
+        for delay in delays:
+            w.write("/command", wire.encode_command(rec.command[k], int(stamps[k])), int(stamps[k]) + delay,
+                    int(stamps[k]))
+    w.finish()
+    return stamps
+
+
+def test_loop_statistics_count_late_answers_and_runs_of_misses(runs, tmp_path):
+    """Latency over every answer (late ones too); a sample without an answer by its deadline is missed."""
+    from fivebar_control.bag.reader import read_run
+    from fivebar_control.bag.summary import loop_statistics
+    _, sc, rec, _, _ = runs
+    n = 100
+    part = RunRecord(**{f.name: getattr(rec, f.name)[:n] for f in dataclasses.fields(RunRecord)})
+    answers = {k: [300_000] for k in range(n)}                       # 0.3 ms: on time
+    answers.update({k: [1_500_000] for k in range(10, 15)})          # 1.5 ms: late, 5 in a row
+    answers.update({50: [], 51: [], 52: []})                         # never answered
+    answers[60] = [200_000, 900_000]                                 # answered twice, both on time
+    _realtime_bag(tmp_path / "late.mcap", sc, part, answers)
+    _, info = read_run(tmp_path / "late.mcap")
+    stats = loop_statistics(info, sc.control_period_s, 1)
+    assert stats["deadlines"] == n - 1 and stats["missed_deadlines"] == 5 + 3
+    assert stats["deadline_met_fraction"] == pytest.approx(1 - 8 / (n - 1))
+    assert stats["longest_miss_run"] == 5 and stats["answers"] == n - 3 + 1
+    assert stats["latency_max_s"] == pytest.approx(1.5e-3) and stats["latency_p50_s"] == pytest.approx(0.3e-3)
+    assert stats["jitter_max_s"] < 1e-8                               # the stamps tick at exactly 1 ms
+    # with a pipeline depth of 2 the late answers are on time
+    assert loop_statistics(info, sc.control_period_s, 2)["missed_deadlines"] == 3
 
 
 def test_cli_errors_are_one_line_exit_2(runs, tmp_path, capsys):
@@ -150,8 +200,7 @@ def small_bag(runs, tmp_path):
 
 
 def _topics(n_rows):
-    types = {"/" + t.lstrip("/"): layout.MESSAGE_TYPES[t] for t in layout.MESSAGE_TYPES
-             if t not in (layout.GOAL, layout.DIAGNOSTICS)}
+    types = {"/" + t.lstrip("/"): layout.MESSAGE_TYPES[t] for t in (*LOG_DELAYS_NS, layout.PLANNED_PATH)}
     expected = {t: (1 if t == "/planned_path" else n_rows) for t in types}
     return types, expected
 

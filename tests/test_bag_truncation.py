@@ -11,7 +11,7 @@ import pytest
 from fivebar_control.bag.mcapio import McapScanner
 from fivebar_control.bag.reader import read_bag, read_run
 from fivebar_control.bag.recover import recover
-from fivebar_control.bag.synthetic import write_record_bag
+from bag_synthetic import write_record_bag
 from fivebar_control.headless import run_scenario
 from fivebar_control.metrics import summarize
 from fivebar_control.scenario import scenario_from_mapping
@@ -58,7 +58,7 @@ def test_cut_inside_a_chunk(short, tmp_path, compression):
     assert r.unread_s == pytest.approx((victim.message_end_time - read_until) * 1e-9)
     assert r.unread_s > 0 and r.unread_bytes == len(data[:cut]) - r.end_of_data
     record, info = read_run(part)
-    assert info["truncated"] and info["unread_s"] == r.unread_s and 0 < len(record) < len(rec)
+    assert info.truncated and info.unread_s == r.unread_s and 0 < len(record) < len(rec)
     np.testing.assert_array_equal(record.joint_position, rec.joint_position[:len(record)])
 
 

@@ -1,18 +1,27 @@
-"""Serialized (CDR) form of the cell's hot messages: the per-period JointState and Float64MultiArray.
+"""The cell's one CDR codec (no rclpy): the nodes' hot messages, the bag tools' decoding.
 
-The nodes subscribe to these topics with ``raw=True`` and publish bytes: decoding the few fixed
-fields directly is several times cheaper than rclpy's deserialization into Python message objects,
-and it is most of the per-period cost of the cell. Format: XCDR1 little-endian (the encapsulation
-rmw_fastrtps uses), alignment relative to the payload after the 4-byte encapsulation header. Anything
-else (big-endian, other joint names or order) goes through rclpy's deserializer; the values are
-validated exactly as in :mod:`.convert`.
+Format: plain CDR (XCDR1, the encapsulation rmw_fastrtps uses): a 4-byte encapsulation header
+(``00 01`` little endian, ``00 00`` big endian) then the payload; every primitive is aligned to its size
+relative to the payload start (byte 4); a string is a uint32 length (including the NUL) and the bytes;
+a sequence a uint32 count then the elements; a fixed array only the elements.
+
+* :class:`CdrReader` walks a message field by field (either byte order) and can record the
+  "structural" byte spans (lengths, counts, string contents) that fix the offsets of the numeric
+  fields: the bag reader (``fivebar_control.bag.cdr``) builds its vectorised templates from them.
+* The per-period JointState and Float64MultiArray of the cell: fixed-layout encoders and decoders,
+  several times cheaper than rclpy's (de)serialization into Python message objects; the values are
+  validated exactly as in :mod:`.convert`.
+* :func:`decode_message` decodes any type from its ``ros2msg`` definition text (what an MCAP schema
+  record holds) into nested dicts: the bag tools read plans, goals and diagnostics with it.
+
+Malformed bytes raise :class:`.convert.MessageError`.
 """
 from __future__ import annotations
 
+import dataclasses
+import functools
+import re
 import struct
-
-from rclpy.serialization import deserialize_message
-from sensor_msgs.msg import JointState
 
 from . import convert
 from .convert import MessageError
@@ -20,9 +29,89 @@ from .layout import COMMAND_FIELDS, DESIRED_FIELDS, JOINT_NAMES, SUPERVISOR_FIEL
 
 _LE = b"\x00\x01\x00\x00"          # CDR_LE encapsulation
 _U32 = struct.Struct("<I")
-_STAMP = struct.Struct("<iI")
 
 
+# ---- reading ------------------------------------------------------------------------------------
+class CdrReader:
+    """A cursor over one serialized message; every read checks the bounds (MessageError)."""
+
+    __slots__ = ("data", "pos", "end", "order", "spans")
+
+    def __init__(self, data, *, record_structure: bool = False):
+        if len(data) < 4:
+            raise MessageError(f"{len(data)} bytes: shorter than the 4-byte CDR encapsulation header")
+        if data[0] != 0 or data[1] not in (0, 1):
+            raise MessageError(f"encapsulation {bytes(data[:2]).hex()} is not plain CDR (0000 or 0001)")
+        self.data, self.pos, self.end = data, 4, len(data)
+        self.order = "<" if data[1] == 1 else ">"
+        self.spans: list[tuple[int, int]] | None = [(0, 2)] if record_structure else None
+
+    @property
+    def little_endian(self) -> bool:
+        return self.order == "<"
+
+    def align(self, k: int) -> None:
+        r = (self.pos - 4) % k
+        if r:
+            self.pos += k - r
+
+    def take(self, k: int) -> int:
+        """Offset of the next ``k`` bytes (consumed)."""
+        if k < 0 or self.pos + k > self.end:
+            raise MessageError(f"message ends at byte {self.end}, its layout needs {self.pos + k}")
+        o = self.pos
+        self.pos += k
+        return o
+
+    def _structural(self, o: int, k: int) -> None:
+        if self.spans is not None and k:
+            self.spans.append((o, o + k))
+
+    def u32(self) -> int:
+        """A length or count (structural)."""
+        self.align(4)
+        o = self.take(4)
+        self._structural(o, 4)
+        return struct.unpack_from(self.order + "I", self.data, o)[0]
+
+    def raw_string(self) -> bytes:
+        """A string's bytes without the NUL (structural)."""
+        n = self.u32()
+        o = self.take(n)
+        self._structural(o, n)
+        return bytes(self.data[o:o + n - 1]) if n else b""
+
+    def string(self) -> str:
+        return self.raw_string().decode("utf-8", "replace")
+
+    def block(self, size: int, count: int) -> int:
+        """Offset of ``count`` primitives of ``size`` bytes (aligned unless empty)."""
+        if count:
+            self.align(size)
+        return self.take(size * count)
+
+    def time(self) -> int:
+        """Offset of a builtin_interfaces/Time (int32 sec, uint32 nanosec)."""
+        self.align(4)
+        return self.take(8)
+
+    def unpack(self, code: str, size: int, count: int = 1) -> tuple:
+        o = self.block(size, count)
+        return struct.unpack_from(f"{self.order}{count}{code}", self.data, o)
+
+    def doubles(self, what: str) -> tuple[float, ...]:
+        """A float64 sequence (count then values)."""
+        count = self.u32()
+        if 8 * count > self.end - self.pos:
+            raise MessageError(f"{what}: truncated message ({count} values announced)")
+        return self.unpack("d", 8, count)
+
+    def stamp_ns(self) -> int:
+        sec, nsec = struct.unpack_from(self.order + "iI", self.data, self.time())
+        return sec * 1_000_000_000 + nsec
+
+
+# ---- writing (the constant parts of the fixed layouts) -------------------------------------------
 class _Writer:
     """Builds the constant parts of a CDR payload (alignment relative to the payload start)."""
 
@@ -40,26 +129,6 @@ class _Writer:
         raw = s.encode() + b"\x00"
         self.u32(len(raw))
         self.buf += raw
-
-
-def _align(offset: int, n: int) -> int:
-    """Offset (from the start of the data, header included) aligned within the payload."""
-    return offset + (-(offset - 4) % n)
-
-
-def _doubles(data: bytes, o: int, what: str) -> tuple[tuple[float, ...], int]:
-    o = _align(o, 4)
-    (count,) = _U32.unpack_from(data, o)
-    o = _align(o + 4, 8) if count else o + 4
-    if o + 8 * count > len(data):
-        raise MessageError(f"{what}: truncated message")
-    return struct.unpack_from(f"<{count}d", data, o), o + 8 * count
-
-
-def _string(data: bytes, o: int) -> tuple[bytes, int]:
-    o = _align(o, 4)
-    (n,) = _U32.unpack_from(data, o)
-    return data[o + 4:o + 3 + n], o + 4 + n
 
 
 # ---- JointState ---------------------------------------------------------------------------------
@@ -84,7 +153,9 @@ def _joint_state_layout():
 
 
 _JS_STRUCT, _JS_BLOCKS = _joint_state_layout()
+_JS_SIZE, _JS_CONST = 4 + _JS_STRUCT.size, tuple(_JS_BLOCKS)
 _NAMES = tuple(n.encode() for n in JOINT_NAMES)
+_JOINT_FIELDS = ("position", "velocity", "effort")
 
 
 def encode_joint_state(stamp_ns: int, position, velocity, effort) -> bytes:
@@ -96,31 +167,35 @@ def encode_joint_state(stamp_ns: int, position, velocity, effort) -> bytes:
 
 
 def decode_joint_state(data: bytes):
-    """(stamp_ns, position[5], velocity[5], effort[5]) as :func:`convert.joint_state_arrays`."""
-    if data[:2] != _LE[:2]:
-        return convert.joint_state_arrays(deserialize_message(data, JointState))
-    try:
-        sec, nsec = _STAMP.unpack_from(data, 4)
-        _, o = _string(data, 12)
-        o = _align(o, 4)
-        (count,) = _U32.unpack_from(data, o)
-        o += 4
-        names = []
-        for _ in range(count):
-            name, o = _string(data, o)
-            names.append(name)
-        if tuple(names) != _NAMES:
-            return convert.joint_state_arrays(deserialize_message(data, JointState))
-        fields = []
-        for field in ("position", "velocity", "effort"):
-            values, o = _doubles(data, o, f"joint_states.{field}")
-            if len(values) != len(JOINT_NAMES):
-                raise MessageError(f"joint_states.{field}: {len(values)} values for {len(JOINT_NAMES)} joints")
-            convert.check_finite(values, f"joint_states.{field}")
-            fields.append(values)
-    except struct.error as exc:
-        raise MessageError(f"joint_states: malformed message ({exc})") from None
-    return array_stamp(sec * 1_000_000_000 + nsec), fields[0], fields[1], fields[2]
+    """(stamp_ns, position[5], velocity[5], effort[5]) in JOINT_NAMES order, validated as
+    :func:`convert.joint_state_arrays` (joints in another order are reordered).
+
+    The bytes of :func:`encode_joint_state` are read with one struct unpack; anything else is walked."""
+    if len(data) == _JS_SIZE and data[:4] == _LE:
+        v = _JS_STRUCT.unpack_from(data, 4)
+        if (v[2], v[8], v[14]) == _JS_CONST:
+            for field, values in zip(_JOINT_FIELDS, (v[3:8], v[9:14], v[15:20])):
+                convert.check_finite(values, f"joint_states.{field}")
+            return array_stamp(v[0] * 1_000_000_000 + v[1]), v[3:8], v[9:14], v[15:20]
+    r = CdrReader(data)
+    stamp = r.stamp_ns()
+    r.raw_string()                                       # frame_id
+    names = tuple(r.raw_string() for _ in range(r.u32()))
+    if names == _NAMES:
+        order = None
+    elif sorted(names) == sorted(_NAMES):
+        order = [names.index(n) for n in _NAMES]
+    else:
+        raise MessageError(f"joint_states: joints {[n.decode('utf-8', 'replace') for n in names]} "
+                           f"are not the cell's {list(JOINT_NAMES)}")
+    fields = []
+    for field in _JOINT_FIELDS:
+        values = r.doubles(f"joint_states.{field}")
+        if len(values) != len(JOINT_NAMES):
+            raise MessageError(f"joint_states.{field}: {len(values)} values for {len(JOINT_NAMES)} joints")
+        convert.check_finite(values, f"joint_states.{field}")
+        fields.append(values if order is None else tuple(values[i] for i in order))
+    return array_stamp(stamp), fields[0], fields[1], fields[2]
 
 
 # ---- Float64MultiArray --------------------------------------------------------------------------
@@ -149,22 +224,28 @@ def encode_array(values, fields: tuple[str, ...]) -> bytes:
     return st.pack(_LE, block, *map(float, values))
 
 
+def read_array_layout(r: CdrReader) -> tuple[tuple[tuple[str, int, int], ...], int]:
+    """(dims (label, size, stride), data_offset) of a Float64MultiArray at the reader's position."""
+    dims = tuple((r.string(), r.u32(), r.u32()) for _ in range(r.u32()))
+    return dims, r.u32()
+
+
+#: The cell's own array layouts by message size: [(struct, constant block)], read with one unpack.
+_KNOWN_ARRAYS: dict[int, list[tuple[struct.Struct, bytes]]] = {}
+for _fields_of_array in (COMMAND_FIELDS, DESIRED_FIELDS, SUPERVISOR_FIELDS):
+    _st, _block = _array_layout(_fields_of_array)
+    _KNOWN_ARRAYS.setdefault(_st.size, []).append((_st, _block))
+
+
 def decode_array(data: bytes) -> tuple[float, ...]:
-    """The ``data`` of a serialized Float64MultiArray (any layout labels)."""
-    if data[:2] != _LE[:2]:
-        from std_msgs.msg import Float64MultiArray
-        return tuple(deserialize_message(data, Float64MultiArray).data)
-    try:
-        (ndims,) = _U32.unpack_from(data, 4)
-        o = 8
-        for _ in range(ndims):
-            _, o = _string(data, o)
-            o = _align(o, 4) + 8                  # size, stride
-        o = _align(o, 4) + 4                      # data_offset
-        values, _ = _doubles(data, o, "Float64MultiArray")
-    except struct.error as exc:
-        raise MessageError(f"Float64MultiArray: malformed message ({exc})") from None
-    return values
+    """The ``data`` of a serialized Float64MultiArray (any layout labels, either byte order)."""
+    for st, block in _KNOWN_ARRAYS.get(len(data), ()):
+        v = st.unpack_from(data)
+        if v[0] == _LE and v[1] == block:
+            return v[2:]
+    r = CdrReader(data)
+    read_array_layout(r)
+    return r.doubles("Float64MultiArray")
 
 
 def encode_command(torque, state_stamp_ns: int) -> bytes:
@@ -180,3 +261,109 @@ def encode_desired(desired, stamp_ns: int) -> bytes:
 def encode_supervisor(inverse_condition: float, sigma: float, state_stamp_ns: int) -> bytes:
     """Serialized :func:`convert.supervisor_msg`."""
     return encode_array(convert.supervisor_row(inverse_condition, sigma, state_stamp_ns), SUPERVISOR_FIELDS)
+
+
+# ---- any type, from its ros2msg definition -------------------------------------------------------
+#: struct code and size of each primitive (bool/byte/char as uint8, as CDR stores them).
+PRIMITIVES = {"bool": ("?", 1), "byte": ("B", 1), "char": ("B", 1), "octet": ("B", 1), "uint8": ("B", 1),
+              "int8": ("b", 1), "int16": ("h", 2), "uint16": ("H", 2), "int32": ("i", 4), "uint32": ("I", 4),
+              "float32": ("f", 4), "int64": ("q", 8), "uint64": ("Q", 8), "float64": ("d", 8)}
+_SEPARATOR = re.compile(r"^={10,}\s*$", re.M)
+_FIELD = re.compile(r"^([A-Za-z_][\w/]*)(?:<=\d+)?(?:\[(<=)?(\d*)\])?\s+([A-Za-z_]\w*)(\s*=)?")
+
+
+@dataclasses.dataclass(frozen=True)
+class Field:
+    name: str
+    type: str                 # a PRIMITIVES key, 'string', or 'pkg/Type'
+    length: int | None        # fixed array length, or None
+    sequence: bool            # a (bounded or unbounded) sequence
+
+
+def _full_type(base: str, pkg: str) -> str:
+    if base in PRIMITIVES or base in ("string", "wstring"):
+        return base
+    if base == "Header":
+        return "std_msgs/Header"
+    parts = base.split("/")
+    if len(parts) == 3 and parts[1] == "msg":
+        return f"{parts[0]}/{parts[2]}"
+    return base if len(parts) == 2 else f"{pkg}/{base}"
+
+
+def _fields(text: str, pkg: str) -> tuple[Field, ...]:
+    out = []
+    for line in text.splitlines():
+        line = line.split("#", 1)[0].strip()
+        m = _FIELD.match(line)
+        if not m or m.group(5):          # not a field, or a constant
+            continue
+        base, bounded, length, name = m.group(1), m.group(2), m.group(3), m.group(4)
+        array = "[" in line.split()[0]
+        out.append(Field(name, _full_type(base, pkg), int(length) if array and length and not bounded else None,
+                         array and (bounded is not None or not length)))
+    return tuple(out)
+
+
+_BUILTIN = {"builtin_interfaces/Time": "int32 sec\nuint32 nanosec\n",
+            "builtin_interfaces/Duration": "int32 sec\nuint32 nanosec\n"}
+
+
+@functools.lru_cache(maxsize=256)
+def parse_definition(type_name: str, text: str) -> dict[str, tuple[Field, ...]]:
+    """{'pkg/Type': fields} of a ``ros2msg`` definition (the type, then ``MSG: pkg/Type`` blocks)."""
+    root = _full_type(type_name, "")
+    types = {}
+    for i, block in enumerate(_SEPARATOR.split(text)):
+        name = root
+        if i:
+            head, _, block = block.lstrip("\n").partition("\n")
+            if not head.startswith("MSG: "):
+                raise MessageError(f"{type_name}: definition block {i} does not start with 'MSG: pkg/Type'")
+            name = _full_type(head[5:].strip(), "")
+        types[name] = _fields(block, name.split("/")[0])
+    for name, builtin in _BUILTIN.items():
+        types.setdefault(name, _fields(builtin, "builtin_interfaces"))
+    return types
+
+
+def _value(r: CdrReader, f: Field, types: dict, count: int | None = None):
+    if f.type in PRIMITIVES:
+        code, size = PRIMITIVES[f.type]
+        return r.unpack(code, size)[0] if count is None else list(r.unpack(code, size, count))
+    if count is not None:
+        one = dataclasses.replace(f, length=None, sequence=False)
+        return [_value(r, one, types) for _ in range(count)]
+    if f.type == "string":
+        return r.string()
+    if f.type == "wstring":
+        raise MessageError(f"{f.name}: wstring fields are not supported")
+    fields = types.get(f.type)
+    if fields is None:
+        raise MessageError(f"{f.name}: no definition of {f.type} in the schema")
+    return _struct(r, fields, types)
+
+
+def _struct(r: CdrReader, fields: tuple[Field, ...], types: dict) -> dict:
+    out = {}
+    for f in fields:
+        if f.sequence:
+            n = r.u32()
+            if n > r.end - r.pos:
+                raise MessageError(f"{f.name}: {n} elements announced, {r.end - r.pos} bytes left")
+            out[f.name] = _value(r, f, types, n)
+        else:
+            out[f.name] = _value(r, f, types, f.length)
+    return out
+
+
+def decode_message(type_name: str, definition: str, data: bytes) -> dict:
+    """Nested dicts of one serialized message of ``type_name`` ('pkg/msg/Type') from its definition."""
+    types = parse_definition(type_name, definition)
+    fields = types.get(_full_type(type_name, ""))
+    if fields is None:
+        raise MessageError(f"{type_name}: not in its definition text")
+    try:
+        return _struct(CdrReader(data), fields, types)
+    except (struct.error, RecursionError) as exc:
+        raise MessageError(f"{type_name}: malformed message ({exc})") from None

@@ -2,12 +2,52 @@
 
 ``add_commands(subparsers)`` adds them to the `fivebar` parser (``subparsers`` from
 ``parser.add_subparsers(dest="command")``); each sets ``func`` to a handler that returns an exit code
-and prints errors as ``fivebar <cmd>: error: ...`` on stderr (exit 2), without traceback.
+and prints errors as ``fivebar <cmd>: error: ...`` on stderr (exit 2), without traceback. Output cut
+by a closed pipe (``fivebar bag info BAG | head``) ends the command quietly (exit 0). Damage found in
+a bag (excluded chunks, trailing bytes, ...) is printed by every command that reads it.
 """
 from __future__ import annotations
 
 import argparse
+import functools
+import json
+import os
 import sys
+
+
+def print_summary(summary: dict, as_json: bool) -> None:
+    """A run summary as ``key  value`` lines (nested mappings as ``key.sub``), or as JSON."""
+    if as_json:
+        print(json.dumps(summary, indent=2))
+        return
+
+    def flat(d: dict, prefix: str = ""):
+        for key, value in d.items():
+            if isinstance(value, dict):
+                yield from flat(value, f"{prefix}{key}.")
+            else:
+                yield f"{prefix}{key}", value
+
+    rows = list(flat(summary))
+    width = max(len(k) for k, _ in rows)
+    for key, value in rows:
+        text = f"{value:.6g}" if isinstance(value, float) else str(value)
+        print(f"{key:<{width}}  {text}")
+
+
+def _pipe_safe(cmd):
+    """Stop quietly when stdout is a pipe closed by its reader (``| head``)."""
+    @functools.wraps(cmd)
+    def run(args) -> int:
+        try:
+            code = cmd(args)
+            sys.stdout.flush()
+            return code
+        except BrokenPipeError:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())   # so that the interpreter's final flush is quiet too
+            return 0
+    return run
 
 
 def _error(cmd: str, exc) -> int:
@@ -22,17 +62,18 @@ def _errors():
     return (BagError, McapFormatError, DefinitionError, OSError, ValueError)
 
 
+@_pipe_safe
 def cmd_analyze(args) -> int:
     try:
         from .analyze import analyze
         summary = analyze(args.bag, args.out, args.namespace)
     except _errors() as exc:
         return _error("analyze", exc)
-    from ..cli import print_summary
     print_summary(summary, args.json)
     return 0
 
 
+@_pipe_safe
 def cmd_compare(args) -> int:
     try:
         from .analyze import compare
@@ -48,6 +89,7 @@ def cmd_compare(args) -> int:
     return 0
 
 
+@_pipe_safe
 def cmd_replay(args) -> int:
     import os
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -62,7 +104,7 @@ def cmd_replay(args) -> int:
     from .replay import replay
     rclpy.init()
     try:
-        result = replay(args.bag, topics=args.topics, rate=args.rate or 1.0, lockstep=args.lockstep,
+        result = replay(args.bag, topics=args.topics, rate=1.0 if args.rate is None else args.rate, lockstep=args.lockstep,
                         gate_topic=args.gate_topic, gate_timeout_s=args.gate_timeout_s,
                         wait_subscribers_s=args.wait_subscribers_s)
     except _errors() as exc:
@@ -71,12 +113,15 @@ def cmd_replay(args) -> int:
         return 0
     finally:
         rclpy.try_shutdown()
+    for problem in result["damage"]:
+        print(f"fivebar replay: {args.bag}: damaged, not replayed: {problem}", file=sys.stderr)
     total = sum(result["published"].values())
     print(f"replayed {total} messages" + (f" in {result['instants']} instants" if args.lockstep else "")
           + ": " + ", ".join(f"{t} {n}" for t, n in sorted(result["published"].items())))
     return 0
 
 
+@_pipe_safe
 def cmd_recover(args) -> int:
     try:
         from .recover import recover
@@ -87,9 +132,12 @@ def cmd_recover(args) -> int:
     print(f"recovered {rep['messages']} messages from a {state} bag into {rep['output']}"
           + (f" ({rep['partial_chunk_messages']} from a cut chunk; {rep['unread_s']:.3f} s of it unreadable)"
              if rep["partial_chunk_messages"] or rep["unread_s"] else ""))
+    for problem in rep["damage"]:
+        print(f"dropped: {problem}")
     return 0
 
 
+@_pipe_safe
 def cmd_info(args) -> int:
     try:
         from .reader import read_bag
@@ -97,8 +145,8 @@ def cmd_info(args) -> int:
     except _errors() as exc:
         return _error("bag info", exc)
     r = bag.report
-    print(f"{bag.path}: profile {bag.profile!r}, {'complete' if r.complete else 'TRUNCATED'}, "
-          f"{r.messages} messages, {r.chunks} chunks")
+    state = ("complete" if r.complete else "TRUNCATED") + (", DAMAGED" if r.damaged else "")
+    print(f"{bag.path}: profile {bag.profile!r}, {state}, {r.messages} messages, {r.chunks} chunks")
     if r.first_log_time is not None:
         print(f"duration {(r.last_log_time - r.first_log_time) * 1e-9:.3f} s")
     if not r.complete:
@@ -108,6 +156,8 @@ def cmd_info(args) -> int:
         print(f"  {t:<24} {d.type:<36} {d.count}" + (f" ({d.rejected} rejected)" if d.rejected else ""))
     for name, meta in bag.metadata.items():
         print(f"  metadata {name}: {', '.join(sorted(meta))}")
+    for problem in r.problems():
+        print(f"  damaged: {problem}")
     return 0
 
 
@@ -129,12 +179,12 @@ def add_commands(subparsers) -> None:
     p = subparsers.add_parser("replay", help="republish a cell bag's messages (raw CDR)")
     p.add_argument("bag", help="the .mcap file")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--rate", type=float, help="time scale (2: twice as fast; default 1)")
+    g.add_argument("--rate", type=argparse_type(REPLAY_RATE), help="time scale (2: twice as fast; default 1)")
     g.add_argument("--lockstep", action="store_true",
                    help="instant by instant on /clock, as fast as possible (or gated, --gate-topic)")
     p.add_argument("--topics", nargs="+", help="only these topics (relative or full names)")
     p.add_argument("--gate-topic", help="lock-step: wait for a Float64MultiArray on this topic answering each stamp")
-    p.add_argument("--gate-timeout-s", type=float, default=5.0, help="lock-step gate timeout per instant [s]")
+    p.add_argument("--gate-timeout-s", type=argparse_type(GATE_TIMEOUT_S), default=5.0, help="lock-step gate timeout per instant [s]")
     p.add_argument("--wait-subscribers-s", type=float, default=1.0,
                    help="wait up to this long for subscribers before the first message [s]")
     p.set_defaults(func=cmd_replay)

@@ -10,6 +10,13 @@ A file whose writer was killed ends anywhere: after the last flushed chunk (then
 was lost), or inside a record. A cut inside a chunk is decompressed as far as the bytes go (zstd and
 lz4 frames decode incrementally) and every complete message in it is used; the chunk header still
 tells its end time, which gives the unread seconds. See :class:`ScanReport`.
+
+A damaged file (bit flips, swapped or foreign bytes) never raises past :class:`McapFormatError` for
+a file that is not MCAP at all: a chunk whose CRC fails, whose size does not match or that does not
+decompress is excluded as a whole (its messages are never used) and listed in
+:attr:`ScanReport.damage` with its time range; so are records that do not parse, a summary whose CRC
+fails (the scan then works without it), messages on channels the file never defines, and bytes after
+the closing magic.
 """
 from __future__ import annotations
 
@@ -26,6 +33,10 @@ MAGIC = b"\x89MCAP0\r\n"
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
 OP_MESSAGE_INDEX, OP_CHUNK_INDEX, OP_ATTACHMENT, OP_STATISTICS, OP_METADATA, OP_DATA_END = (
     0x07, 0x08, 0x09, 0x0B, 0x0C, 0x0F)
+#: Opcodes of the MCAP specification (0x0A attachment index, 0x0D metadata index, 0x0E summary offset).
+KNOWN_OPCODES = frozenset(range(0x01, 0x10))
+#: Opcodes from 0x80 on are private to applications and skipped (MCAP specification).
+FIRST_PRIVATE_OPCODE = 0x80
 
 _REC = struct.Struct("<BQ")
 _MSG = struct.Struct("<BQHIQQ")      # opcode, length, channel id, sequence, log time, publish time
@@ -37,7 +48,34 @@ TOPLEVEL_BATCH_BYTES = 1 << 20
 
 
 class McapFormatError(ValueError):
-    """Not an MCAP file, or a record that cannot be parsed."""
+    """Not an MCAP file."""
+
+
+class RecordError(ValueError):
+    """One record that cannot be used (a bad CRC, a chunk that does not decompress, a body that does
+    not parse); the scan goes on and reports it as :class:`Damage`."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Damage:
+    """A part of the file that was found damaged and not used."""
+
+    offset: int                    # file offset of the record
+    record: str                    # 'chunk', 'channel', 'summary', ...
+    reason: str
+    start_time: int | None = None  # a chunk's announced message time range [ns]
+    end_time: int | None = None
+
+    @property
+    def seconds(self) -> float:
+        """Seconds of messages the excluded chunk announced (0 for other records)."""
+        if self.start_time is None or self.end_time is None:
+            return 0.0
+        return max(0.0, (self.end_time - self.start_time) * 1e-9)
+
+    def describe(self) -> str:
+        span = f", {self.seconds:.3f} s of messages excluded" if self.start_time is not None else ""
+        return f"{self.record} at byte {self.offset}: {self.reason}{span}"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -92,8 +130,37 @@ class ScanReport:
     partial_chunk_start_time: int | None = None
     partial_chunk_end_time: int | None = None
     partial_chunk_messages: int = 0          # complete messages recovered from the cut chunk
-    crc_errors: int = 0
     statistics: dict | None = None           # from the Statistics record, if read
+    damage: list = dataclasses.field(default_factory=list)   # [Damage]: parts not used
+    trailing_bytes: int = 0                  # bytes after the closing magic
+    orphan_messages: int = 0                 # messages on a channel the file does not define
+
+    @property
+    def crc_errors(self) -> int:
+        return sum(1 for d in self.damage if "CRC" in d.reason)
+
+    @property
+    def announced_messages(self) -> int | None:
+        """The message count of the summary's Statistics record (None without one)."""
+        return self.statistics["message_count"] if self.statistics else None
+
+    @property
+    def damaged(self) -> bool:
+        """Something in the file was not used (see :meth:`problems`)."""
+        return bool(self.problems())
+
+    def problems(self) -> list[str]:
+        """One line per damage found: excluded records, trailing bytes, orphans, missing messages."""
+        out = [d.describe() for d in self.damage]
+        if self.trailing_bytes:
+            out.append(f"{self.trailing_bytes} bytes after the closing magic (not MCAP, ignored)")
+        if self.orphan_messages:
+            out.append(f"{self.orphan_messages} messages on channels the file does not define (not used)")
+        announced = self.announced_messages
+        if self.complete and announced is not None and announced != self.messages + self.orphan_messages:
+            out.append(f"the summary announces {announced} messages, {self.messages + self.orphan_messages} "
+                       f"were read")
+        return out
 
     @property
     def truncated(self) -> bool:
@@ -175,23 +242,26 @@ def parse_statistics(body) -> dict:
 
 
 def _decompress(compression: str, data: bytes, size: int, partial: bool) -> bytes:
+    """A chunk's records; ``partial``: a cut frame, decoded as far as its bytes go. Raises RecordError."""
     if compression == "":
         return bytes(data)
     if compression == "zstd":
         import zstandard
-        if partial:
-            return zstandard.ZstdDecompressor().decompressobj().decompress(bytes(data))
-        return zstandard.ZstdDecompressor().decompress(bytes(data), max_output_size=size)
+        try:
+            if partial:
+                return zstandard.ZstdDecompressor().decompressobj().decompress(bytes(data))
+            return zstandard.ZstdDecompressor().decompress(bytes(data), max_output_size=size)
+        except (zstandard.ZstdError, MemoryError) as exc:
+            raise RecordError(f"zstd data does not decompress ({exc})") from None
     if compression == "lz4":
         import lz4.frame
-        if partial:
-            d = lz4.frame.LZ4FrameDecompressor()
-            try:
-                return d.decompress(bytes(data))
-            except RuntimeError:
-                return b""
-        return lz4.frame.decompress(bytes(data))
-    raise McapFormatError(f"unsupported chunk compression {compression!r}")
+        try:
+            if partial:
+                return lz4.frame.LZ4FrameDecompressor().decompress(bytes(data))
+            return lz4.frame.decompress(bytes(data))
+        except (RuntimeError, MemoryError) as exc:
+            raise RecordError(f"lz4 data does not decompress ({exc})") from None
+    raise RecordError(f"unsupported chunk compression {compression[:40]!r}")
 
 
 class McapScanner:
@@ -238,36 +308,69 @@ class McapScanner:
         data = self._f.read(tail)
         if data[-8:] != MAGIC or data[0] != OP_FOOTER:
             return
-        summary_start, _, _ = struct.unpack_from("<QQI", data, 9)
-        if summary_start == 0 or summary_start >= size - tail:
+        summary_start, _, summary_crc = struct.unpack_from("<QQI", data, 9)
+        if summary_start == 0:
+            return
+        if not 8 <= summary_start < size - tail:
+            self._damage(size - tail, "footer", f"summary offset {summary_start} is outside the file")
             return
         self._f.seek(summary_start)
         blob = self._f.read(size - tail - summary_start)
-        pos = 0
-        while pos + 9 <= len(blob):
-            op, ln = _REC.unpack_from(blob, pos)
-            body = memoryview(blob)[pos + 9:pos + 9 + ln]
-            if op == OP_STATISTICS:
-                self.report.statistics = parse_statistics(body)
-            elif op == OP_CHANNEL:
-                ch = parse_channel(body)
-                self.channels.setdefault(ch.id, ch)
-            elif op == OP_SCHEMA:
-                sc = parse_schema(body)
-                self.schemas.setdefault(sc.id, sc)
-            pos += 9 + ln
+        if summary_crc and zlib.crc32(data[:-12], zlib.crc32(blob)) != summary_crc:
+            self._damage(summary_start, "summary", "CRC mismatch (the summary is not used)")
+            return
+        channels, schemas = {}, {}
+        try:
+            pos = 0
+            while pos + 9 <= len(blob):
+                op, ln = _REC.unpack_from(blob, pos)
+                body = memoryview(blob)[pos + 9:pos + 9 + ln]
+                if op == OP_STATISTICS:
+                    self.report.statistics = parse_statistics(body)
+                elif op == OP_CHANNEL:
+                    ch = parse_channel(body)
+                    channels.setdefault(ch.id, ch)
+                elif op == OP_SCHEMA:
+                    sc = parse_schema(body)
+                    schemas.setdefault(sc.id, sc)
+                pos += 9 + ln
+        except (struct.error, ValueError) as exc:
+            self.report.statistics = None
+            self._damage(summary_start, "summary", f"does not parse ({exc}; the summary is not used)")
+            return
+        self.channels.update(channels)
+        self.schemas.update(schemas)
         self.report.summary_read = True
 
     # ---- records -------------------------------------------------------------------------------
-    def _add_schema(self, sc: SchemaRec) -> None:
-        if sc.id != 0:
-            self.schemas[sc.id] = sc
+    def _damage(self, offset: int, record: str, reason: str, start: int | None = None,
+                end: int | None = None) -> None:
+        self.report.damage.append(Damage(offset, record, reason, start, end))
 
-    def _add_channel(self, ch: ChannelRec) -> None:
-        self.channels[ch.id] = ch
+    def _record(self, op: int, body, offset: int) -> None:
+        """A schema, channel, metadata, header or statistics record (others are skipped)."""
+        try:
+            if op == OP_SCHEMA:
+                sc = parse_schema(body)
+                if sc.id != 0:
+                    self.schemas[sc.id] = sc
+            elif op == OP_CHANNEL:
+                ch = parse_channel(body)
+                self.channels[ch.id] = ch
+            elif op == OP_METADATA:
+                self.metadata.append(parse_metadata(body))
+            elif op == OP_HEADER:
+                self.profile, p = _string(body, 0)
+                self.library, _ = _string(body, p)
+            elif op == OP_STATISTICS:
+                self.report.statistics = parse_statistics(body)
+            elif op not in KNOWN_OPCODES and op < FIRST_PRIVATE_OPCODE:
+                self._damage(offset, "record", f"unknown opcode 0x{op:02x} ({len(body)} bytes skipped)")
+        except (struct.error, ValueError) as exc:
+            self._damage(offset, _RECORD_NAMES.get(op, "record"), f"does not parse ({exc})")
 
-    def _walk(self, buf: bytes, in_chunk: bool) -> tuple[Batch, int]:
-        """Messages of a decompressed chunk (or run of top-level records); returns (batch, bytes used)."""
+    def _walk(self, buf: bytes, offset: int) -> Batch:
+        """Messages of a decompressed chunk (or run of top-level records) that starts at file ``offset``."""
         cids, logs, pubs, offs, lens = [], [], [], [], []
         pos, end = 0, len(buf)
         unpack_msg, unpack_rec = _MSG.unpack_from, _REC.unpack_from
@@ -275,7 +378,7 @@ class McapScanner:
             if buf[pos] == OP_MESSAGE and pos + 31 <= end:
                 _, ln, cid, _, lt, pt = unpack_msg(buf, pos)
                 nxt = pos + 9 + ln
-                if nxt > end:
+                if nxt > end or ln < _MSG_HEAD:
                     break
                 cids.append(cid)
                 logs.append(lt)
@@ -288,30 +391,37 @@ class McapScanner:
             nxt = pos + 9 + ln
             if nxt > end:
                 break
-            body = memoryview(buf)[pos + 9:nxt]
-            if op == OP_SCHEMA:
-                self._add_schema(parse_schema(body))
-            elif op == OP_CHANNEL:
-                self._add_channel(parse_channel(body))
+            self._record(op, memoryview(buf)[pos + 9:nxt], offset)
             pos = nxt
-        batch = Batch(buf, np.array(cids, dtype=np.uint16), np.array(logs, dtype=np.int64),
-                      np.array(pubs, dtype=np.int64), np.array(offs, dtype=np.int64), np.array(lens, dtype=np.int64))
-        return batch, pos
+        if pos != end:
+            self._damage(offset, "chunk", f"its records end {end - pos} bytes before the data does "
+                                          f"(a record is cut)")
+        return Batch(buf, np.array(cids, dtype=np.uint16), np.array(logs, dtype=np.int64),
+                     np.array(pubs, dtype=np.int64), np.array(offs, dtype=np.int64), np.array(lens, dtype=np.int64))
 
-    def _note(self, batch: Batch) -> None:
+    def _note(self, batch: Batch) -> Batch:
+        """``batch`` without messages on unknown channels (counted as orphans), counted."""
+        if len(batch):
+            known = np.isin(batch.channel_id, np.fromiter(self.channels, dtype=np.uint16, count=len(self.channels)))
+            if not known.all():
+                self.report.orphan_messages += int(np.count_nonzero(~known))
+                batch = Batch(batch.buffer, batch.channel_id[known], batch.log_time[known],
+                              batch.publish_time[known], batch.offset[known], batch.length[known])
         if len(batch):
             r = self.report
             r.messages += len(batch)
             lo, hi = int(batch.log_time.min()), int(batch.log_time.max())
             r.first_log_time = lo if r.first_log_time is None else min(r.first_log_time, lo)
             r.last_log_time = hi if r.last_log_time is None else max(r.last_log_time, hi)
+        return batch
 
     def batches(self) -> Iterator[Batch]:
-        """Every complete message of the file, a batch per chunk, in file order."""
+        """Every usable message of the file, a batch per chunk, in file order."""
         f, r = self._f, self.report
         pos = 8
         f.seek(pos)
         top = bytearray()   # pending top-level message records, re-walked as one batch
+        top_start = pos
         while True:
             head = f.read(9)
             if len(head) < 9:
@@ -320,10 +430,11 @@ class McapScanner:
                 break
             op, ln = _REC.unpack(head)
             if op == OP_FOOTER:
-                rest = f.read(ln + 8)
+                rest = f.read(ln + 8) if ln <= r.file_size else b""
                 if len(rest) == ln + 8 and rest[-8:] == MAGIC:
                     r.complete = True
                     r.end_of_data = pos + 9 + ln + 8
+                    r.trailing_bytes = r.file_size - r.end_of_data
                 else:
                     r.partial_record_opcode = op
                 break
@@ -334,81 +445,87 @@ class McapScanner:
                 if op == OP_CHUNK:
                     batch = self._partial_chunk(body)
                     if batch is not None and len(batch):
-                        self._note(batch)
-                        yield batch
+                        batch = self._note(batch)
+                        if len(batch):
+                            yield batch
                 break
             if op == OP_MESSAGE:
+                if not top:
+                    top_start = pos
                 top += head
                 top += body
                 if len(top) >= TOPLEVEL_BATCH_BYTES:
-                    batch, _ = self._walk(bytes(top), False)
+                    batch = self._note(self._walk(bytes(top), top_start))
                     top = bytearray()
-                    self._note(batch)
                     yield batch
             else:
                 if top:
-                    batch, _ = self._walk(bytes(top), False)
+                    batch = self._note(self._walk(bytes(top), top_start))
                     top = bytearray()
-                    self._note(batch)
                     yield batch
                 if op == OP_CHUNK:
-                    batch = self._chunk(body)
                     r.chunks += 1
-                    self._note(batch)
-                    if len(batch):
-                        yield batch
-                elif op == OP_SCHEMA:
-                    self._add_schema(parse_schema(body))
-                elif op == OP_CHANNEL:
-                    self._add_channel(parse_channel(body))
-                elif op == OP_METADATA:
-                    self.metadata.append(parse_metadata(body))
-                elif op == OP_HEADER:
-                    self.profile, p = _string(body, 0)
-                    self.library, _ = _string(body, p)
-                elif op == OP_STATISTICS:
-                    r.statistics = parse_statistics(body)
+                    batch = self._chunk(body, pos)
+                    if batch is not None:
+                        batch = self._note(batch)
+                        if len(batch):
+                            yield batch
+                else:
+                    self._record(op, body, pos)
             pos += 9 + ln
             r.end_of_data = pos
         if top:
-            batch, _ = self._walk(bytes(top), False)
-            self._note(batch)
-            yield batch
+            yield self._note(self._walk(bytes(top), top_start))
 
-    def _chunk_fields(self, body) -> tuple[int, int, int, int, str, int, int]:
-        start, end, usize, crc = _CHUNK_HEAD.unpack_from(body, 0)
-        comp, p = _string(body, 28)
-        (rlen,) = _U64.unpack_from(body, p)
-        return start, end, usize, crc, comp, p + 8, rlen
-
-    def _chunk(self, body: bytes) -> Batch:
-        start, end, usize, crc, comp, p, rlen = self._chunk_fields(body)
-        data = _decompress(comp, memoryview(body)[p:p + rlen], usize, partial=False)
-        if self.verify_crc and crc and zlib.crc32(data) != crc:
-            self.report.crc_errors += 1
-        batch, _ = self._walk(data, True)
-        return batch
+    def _chunk(self, body: bytes, offset: int) -> Batch | None:
+        """The messages of a complete chunk, or None (damage reported) if it cannot be trusted."""
+        try:
+            start, end, usize, crc = _CHUNK_HEAD.unpack_from(body, 0)
+            comp, p = _string(body, 28)
+            (rlen,) = _U64.unpack_from(body, p)
+        except struct.error:
+            self._damage(offset, "chunk", "its header does not parse")
+            return None
+        try:
+            if p + 8 + rlen > len(body):
+                raise RecordError(f"its records ({rlen} bytes) overrun the chunk ({len(body)} bytes)")
+            data = _decompress(comp, memoryview(body)[p + 8:p + 8 + rlen], usize, partial=False)
+            if len(data) != usize:
+                raise RecordError(f"{len(data)} bytes decompressed, the header announces {usize}")
+            if self.verify_crc and crc and zlib.crc32(data) != crc:
+                raise RecordError("CRC mismatch")
+        except RecordError as exc:
+            self._damage(offset, "chunk", str(exc), start, end)
+            return None
+        return self._walk(data, offset)
 
     def _partial_chunk(self, body: bytes) -> Batch | None:
+        """The complete messages of the chunk the file is cut in (no CRC to check: it is cut)."""
         if len(body) < 28 + 4:
             return None
         start, end, usize, crc = _CHUNK_HEAD.unpack_from(body, 0)
         self.report.partial_chunk_start_time, self.report.partial_chunk_end_time = start, end
-        try:
-            comp, p = _string(body, 28)
-            if p + 8 > len(body):
-                return None
-            data = _decompress(comp, memoryview(body)[p + 8:], usize, partial=True)
-        except Exception:  # a cut compressed frame: nothing usable
+        comp, p = _string(body, 28)
+        if p + 8 > len(body):
             return None
-        batch, _ = self._walk(data, True)
+        try:
+            data = _decompress(comp, memoryview(body)[p + 8:], usize, partial=True)
+        except RecordError:   # a cut compressed frame that gives nothing: the unread seconds say it
+            return None
+        pos = len(self.report.damage)
+        batch = self._walk(data, self.report.end_of_data)
+        del self.report.damage[pos:]   # the cut record at its end is the truncation, not damage
         self.report.partial_chunk_messages = len(batch)
         return batch
 
     def messages(self) -> Iterator[tuple[ChannelRec, int, int, bytes]]:
-        """(channel, log_time, publish_time, data) of every complete message, in file order."""
+        """(channel, log_time, publish_time, data) of every usable message, in file order."""
         for batch in self.batches():
             buf = batch.buffer
             for cid, lt, pt, o, n in zip(batch.channel_id.tolist(), batch.log_time.tolist(),
                                          batch.publish_time.tolist(), batch.offset.tolist(), batch.length.tolist()):
                 yield self.channels[cid], lt, pt, buf[o:o + n]
+
+
+_RECORD_NAMES = {OP_HEADER: "header", OP_SCHEMA: "schema", OP_CHANNEL: "channel", OP_METADATA: "metadata",
+                 OP_STATISTICS: "statistics", OP_CHUNK: "chunk", OP_MESSAGE: "message"}

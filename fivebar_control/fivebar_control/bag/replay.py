@@ -8,7 +8,8 @@
 
 Only topics and types of the cell's interface (fivebar_msgs_py.layout.MESSAGE_TYPES, in any
 namespace) are replayed: a bag with others is refused unless ``topics`` picks known ones. Publishers
-use the cell's QoS (latched plan, stream depth 100).
+use the cell's QoS (latched plan, stream depth 100). Messages of damaged chunks are never replayed;
+the result's ``damage`` lists what was skipped.
 """
 from __future__ import annotations
 
@@ -109,6 +110,7 @@ class Replayer(Node):
         self.published[layout.CLOCK] = self.published.get(layout.CLOCK, 0)
         self.instants = 0
         self.gate_timeouts = 0
+        self.damage: list[str] = []
         self._gate_stamp = None
         self._gate_timeout_s = float(gate_timeout_s)
         self._gated = bool(gate_topic)
@@ -181,6 +183,7 @@ class Replayer(Node):
                 executor.spin_once(timeout_sec=0)
             if self.lockstep and current is not None:
                 self._end_instant(executor, current)
+            self.damage = scanner.report.problems()
         return dict(self.published)
 
     def _end_instant(self, executor, stamp: int) -> None:
@@ -217,7 +220,8 @@ def replay(path: str | os.PathLike, *, topics: Sequence[str] | None = None, rate
         while ctx.ok() and time.monotonic() < end and not (until is not None and until()):
             executor.spin_once(timeout_sec=0.01)
         counts = {k: v for k, v in counts.items() if v or k in node.plan}
-        return {"published": counts, "instants": node.instants, "gate_timeouts": node.gate_timeouts}
+        return {"published": counts, "instants": node.instants, "gate_timeouts": node.gate_timeouts,
+                "damage": node.damage}
     finally:
         executor.remove_node(node)
         for n in extra_nodes:

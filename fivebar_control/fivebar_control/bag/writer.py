@@ -4,17 +4,23 @@ rosbags, mcap_ros2 and Foxglove).
 * header profile ``ros2``; one schema per type, encoding ``ros2msg``, data = the full concatenated
   definition (:func:`definitions.message_definition`); channels with message encoding ``cdr`` and the
   metadata ``offered_qos_profiles`` (rosbag2 YAML list of QoS) and ``topic_type_hash`` (RIHS01);
-* messages carry ``log_time`` = receive time and ``publish_time`` = the source stamp [ns];
+* messages carry ``log_time`` = receive time (wall clock), or sim time in lock-step bags
+  (``log_time="sim"``: then ``ros2 bag play`` replays at the recording's sim pace, not its wall pace),
+  and ``publish_time`` = the source stamp [ns]; which clock the log times are is said in the
+  ``fivebar_writer`` metadata (``log_time``) and in the rosbag2 record's ``custom_data``;
 * the chunk in progress is written out at least every ``flush_period_s`` (checked on every write and
   by :meth:`BagWriter.maybe_flush`, which a recorder calls from a timer when the topics go quiet), so a
   SIGKILLed recorder loses at most about ``flush_period_s`` of messages; a file cut that way has no
   summary, and :mod:`.reader` / :mod:`.recover` still read every complete message;
 * metadata records (``add_metadata``) are flushed at once, so they survive a kill;
-* :meth:`BagWriter.finish` writes the summary section and index.
+* :meth:`BagWriter.finish` writes the ``rosbag2`` metadata record (``serialized_metadata``: the YAML
+  of rosbag2's BagMetadata, as rosbag2_storage_mcap's ``update_metadata`` writes it, so that
+  ``ros2 bag info`` shows the distro, the topics and their counts), then the summary section and index.
 """
 from __future__ import annotations
 
 import json
+import os
 import time
 from typing import IO, Iterable, Mapping
 
@@ -30,6 +36,11 @@ CELL_METADATA = "fivebar_cell"
 RECORDING_METADATA = "fivebar_recording"
 #: Name of the metadata record the writer itself writes at open (flush period, compression, start time).
 WRITER_METADATA = "fivebar_writer"
+#: Name of rosbag2's own metadata record (key ``serialized_metadata``).
+ROSBAG2_METADATA = "rosbag2"
+#: rosbag2 BagMetadata version of Jazzy.
+ROSBAG2_VERSION = 9
+LOG_TIMES = ("wall", "sim")
 COMPRESSIONS = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 
 # rmw "infinite" duration as rosbag2 (Jazzy) writes it for unset deadline/lifespan/lease
@@ -71,7 +82,9 @@ class BagWriter:
 
     def __init__(self, path_or_stream: str | IO[bytes], *, flush_period_s: float = 1.0,
                  compression: str = "zstd", chunk_size: int = 1 << 20, library: str = LIBRARY,
-                 metadata: Mapping[str, Mapping[str, str]] | None = None):
+                 metadata: Mapping[str, Mapping[str, str]] | None = None, log_time: str = "wall"):
+        if log_time not in LOG_TIMES:
+            raise ValueError(f"log_time must be one of {LOG_TIMES}, got {log_time!r}")
         if compression not in COMPRESSIONS:
             raise ValueError(f"compression must be one of {sorted(COMPRESSIONS)}, got {compression!r}")
         if not flush_period_s > 0:
@@ -90,8 +103,14 @@ class BagWriter:
         self._last_flush = time.monotonic()
         self._pending = 0
         self.finished = False
+        self.log_time = log_time
+        self.compression = compression
+        self._qos: dict[str, str] = {}
+        self._hashes: dict[str, str] = {}
+        self._time_range: list[int] = []
         self.add_metadata(WRITER_METADATA, {"flush_period_s": repr(self.flush_period_s), "compression": compression,
-                                            "library": library, "opened_wall_time_ns": str(time.time_ns())})
+                                            "library": library, "opened_wall_time_ns": str(time.time_ns()),
+                                            "log_time": log_time})
         for name, data in (metadata or {}).items():
             self.add_metadata(name, data)
         self.flush()
@@ -113,12 +132,10 @@ class BagWriter:
                 "topic_type_hash": topic_type_hash or type_hash(type_name) or ""}
         cid = self._writer.register_channel(topic=topic, message_encoding="cdr", schema_id=schema_id, metadata=meta)
         self._channels[topic], self._types[topic] = cid, type_name
+        self._qos[topic], self._hashes[topic] = meta["offered_qos_profiles"], meta["topic_type_hash"]
         self._sequence[topic] = 0
         self.message_counts[topic] = 0
         return cid
-
-    def has_topic(self, topic: str) -> bool:
-        return topic in self._channels
 
     # ---- data ------------------------------------------------------------------------------
     def write(self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int | None = None,
@@ -135,6 +152,12 @@ class BagWriter:
                                  sequence=seq)
         self.message_counts[topic] += 1
         self._pending += 1
+        t = int(log_time_ns)
+        if self._time_range:
+            r = self._time_range
+            r[0], r[1] = min(r[0], t), max(r[1], t)
+        else:
+            self._time_range = [t, t]
         if time.monotonic() - self._last_flush >= self.flush_period_s:
             self.flush()
 
@@ -147,8 +170,9 @@ class BagWriter:
         return False
 
     def flush(self) -> None:
-        """Write the chunk in progress and everything buffered to the file (no fsync)."""
-        if self.finished:
+        """Write the chunk in progress and everything buffered to the file (no fsync); nothing while
+        no message is pending (an idle recorder writes no chunks)."""
+        if self.finished or not self._pending:
             return
         self._writer.flush()
         self._last_flush = time.monotonic()
@@ -167,6 +191,7 @@ class BagWriter:
             self.add_metadata(name, data)
         self.add_metadata(RECORDING_METADATA, {"message_counts": json.dumps(self.message_counts, sort_keys=True),
                                                "closed_wall_time_ns": str(time.time_ns())})
+        self.add_metadata(ROSBAG2_METADATA, {"serialized_metadata": self.rosbag2_metadata()})
         self._writer.finish()
         self.finished = True
         if self._own:
@@ -175,6 +200,25 @@ class BagWriter:
             self._stream.flush()
 
     close = finish
+
+    def rosbag2_metadata(self) -> str:
+        """rosbag2's BagMetadata (version 9, Jazzy) of what was written, as YAML."""
+        import yaml
+        start, end = self._time_range or (0, 0)
+        count = sum(self.message_counts.values())
+        name = os.path.basename(self.path) if self.path else ""
+        topics = [{"topic_metadata": {"name": t, "type": self._types[t], "serialization_format": "cdr",
+                                      "offered_qos_profiles": self._qos[t], "type_description_hash": self._hashes[t]},
+                   "message_count": self.message_counts[t]} for t in self._channels]
+        info = {"version": ROSBAG2_VERSION, "storage_identifier": "mcap", "duration": {"nanoseconds": end - start},
+                "starting_time": {"nanoseconds_since_epoch": start}, "message_count": count,
+                "topics_with_message_count": topics, "compression_format": "", "compression_mode": "",
+                "relative_file_paths": [name],
+                "files": [{"path": name, "starting_time": {"nanoseconds_since_epoch": start},
+                           "duration": {"nanoseconds": end - start}, "message_count": count}],
+                "custom_data": {"fivebar_log_time": self.log_time},
+                "ros_distro": os.environ.get("ROS_DISTRO", "jazzy")}
+        return yaml.safe_dump(info, default_flow_style=False, sort_keys=False)
 
     def __enter__(self) -> "BagWriter":
         return self

@@ -11,20 +11,30 @@ Parameters (read-only unless said otherwise):
   compression     zstd | lz4 | none
   metadata_yaml   a YAML mapping written as the bag's 'fivebar_cell' metadata (scenario, parameters,
                   controller, mode, ...; non-string values are stored as YAML text)
+  log_time        auto | wall | sim: the clock of the messages' log times; auto = sim when the metadata
+                  says mode: lockstep (then `ros2 bag play` replays at the sim pace), else wall
 
 ``message_counts`` counts the messages written per topic, keyed by the names of the ``topics``
 parameter (fivebar_msgs_py.layout names: 'joint_states', '/clock', ...); the bag holds the resolved
 names ('/joint_states', '/cell1/joint_states', '/clock').
 
-Log time = receive time (time.time_ns()); publish time = the message's own stamp (header stamp, the
-Clock value, the array's stamp_ns / state_stamp_ns field), else the receive time. A topic's channel
-is created at its first message, with the publishers' offered QoS and type hash from the graph.
+Log time = receive time (time.time_ns()), or in sim mode the message's own stamp (else the latest
+stamp seen); publish time = the message's own stamp (header stamp, the Clock value, the array's
+stamp_ns / state_stamp_ns field), else the log time. A topic's channel is created at its first
+message, with the publishers' offered QoS and type hash from the graph.
+
+The subscription callbacks only take the receive time and queue the bytes: a writer thread encodes
+stamps, writes, compresses and flushes (zstd releases the GIL), so recording never delays a control
+callback of the same process. :meth:`Recorder.close` (on destruction, after SIGINT/SIGTERM through
+``run_nodes``) drains the queue - every message received so far - and finishes the bag.
 """
 from __future__ import annotations
 
+import collections
 import datetime as _dt
 import os
 import sys
+import threading
 import time
 
 import yaml
@@ -36,7 +46,7 @@ from fivebar_msgs_py.node_tools import (ParameterRefused, ParameterSpec, declare
 
 from ..bag import cdr
 from ..bag.definitions import message_class, type_hash, type_hash_from_endpoint
-from ..bag.writer import CELL_METADATA, COMPRESSIONS, BagWriter
+from ..bag.writer import CELL_METADATA, COMPRESSIONS, LOG_TIMES, BagWriter
 
 #: Index of the stamp inside the Float64MultiArray payload of each array topic.
 ARRAY_STAMP_INDEX = {layout.COMMAND: layout.COMMAND_FIELDS.index("state_stamp_ns"),
@@ -65,6 +75,8 @@ SPECS = (
     ParameterSpec("compression", "zstd", "chunk compression", choices=tuple(COMPRESSIONS), read_only=True),
     ParameterSpec("metadata_yaml", "", "YAML mapping stored as the bag's 'fivebar_cell' metadata",
                   read_only=True, check=yaml_mapping_problem),
+    ParameterSpec("log_time", "auto", "clock of the log times (auto: sim for lock-step metadata)",
+                  choices=("auto",) + LOG_TIMES, read_only=True),
 )
 
 
@@ -78,6 +90,13 @@ def metadata_from_yaml(text: str) -> dict[str, str]:
 
 def default_path(directory: str = ".") -> str:
     return os.path.join(directory, f"fivebar_{_dt.datetime.now(_dt.timezone.utc):%Y%m%d_%H%M%S}.mcap")
+
+
+def log_clock(choice: str, metadata: dict) -> str:
+    """'sim' or 'wall' for the ``log_time`` parameter (auto: sim when the run is lock-step)."""
+    if choice != "auto":
+        return choice
+    return "sim" if str(metadata.get("mode", "")).strip() == "lockstep" else "wall"
 
 
 class Recorder(Node):
@@ -95,9 +114,14 @@ class Recorder(Node):
         meta = metadata_from_yaml(values["metadata_yaml"])
         meta.setdefault("recorder_node", self.get_fully_qualified_name())
         self.path = os.path.abspath(path)
-        self._writer = BagWriter(self.path, flush_period_s=values["flush_period_s"],
-                                 compression=values["compression"], metadata={CELL_METADATA: meta})
+        self.log_time = log_clock(values["log_time"], meta)
+        self._writer = BagWriter(self.path, flush_period_s=values["flush_period_s"], compression=values["compression"],
+                                 metadata={CELL_METADATA: meta}, log_time=self.log_time)
         self.message_counts: dict[str, int] = {}
+        self._queue: collections.deque = collections.deque()
+        self._wake = threading.Event()
+        self._closing = False
+        self._sim_now = 0
         self._subs = []
         for rel in values["topics"]:
             type_name = layout.MESSAGE_TYPES[rel]
@@ -108,26 +132,25 @@ class Recorder(Node):
             state["resolved"] = sub.topic_name
             self._subs.append(sub)
             self.message_counts[rel] = 0
-        self._timer = None
-        self._start_timer(values["flush_period_s"])
-        self.get_logger().info(f"recording {len(self._subs)} topics to {self.path}")
+        self._thread = threading.Thread(target=self._write_loop, name="recorder-writer", daemon=True)
+        self._thread.start()
+        self.get_logger().info(f"recording {len(self._subs)} topics to {self.path} (log time: {self.log_time})")
 
-    # ---- callbacks ---------------------------------------------------------------------------
+    # ---- callbacks (the executor's thread: receive time and a queue append, nothing else) -----------
     def _callback(self, rel: str, type_name: str, state: dict):
         index = ARRAY_STAMP_INDEX.get(rel)
         state["topic"] = None
-        writer, counts = self._writer, self.message_counts
-        stamp_of = cdr.source_stamp_ns
+        queue, counts, wake = self._queue, self.message_counts, self._wake
 
         def on_message(data: bytes) -> None:
             now = time.time_ns()
+            if self._closing:
+                return
             topic = state["topic"]
             if topic is None:
                 topic = state["topic"] = self._register(state["resolved"], type_name)
-            if writer.finished:
-                return
-            stamp = stamp_of(type_name, data, index)
-            writer.write(topic, data, now, now if stamp is None else stamp)
+                wake.set()
+            queue.append((topic, type_name, index, data, now))
             counts[rel] += 1
 
         return on_message
@@ -142,35 +165,55 @@ class Recorder(Node):
                     hashes.append(h)
         except Exception as exc:  # noqa: BLE001 - the graph query is best effort
             self.get_logger().warning(f"{topic}: no publisher info ({exc})")
-        self._writer.add_topic(topic, type_name, qos_profiles=profiles,
-                               topic_type_hash=hashes[0] if hashes else type_hash(type_name))
+        self._queue.append((topic, type_name, profiles, hashes[0] if hashes else type_hash(type_name), None))
         return topic
+
+    # ---- the writer thread -------------------------------------------------------------------------
+    def _drain(self) -> None:
+        writer, queue, stamp_of, sim = self._writer, self._queue, cdr.source_stamp_ns, self.log_time == "sim"
+        while queue:
+            topic, type_name, extra, data, now = queue.popleft()
+            if now is None:                    # a registration: (topic, type, profiles, hash, None)
+                writer.add_topic(topic, type_name, qos_profiles=extra, topic_type_hash=data)
+                continue
+            stamp = stamp_of(type_name, data, extra)
+            if sim:
+                if stamp is not None and stamp > self._sim_now:
+                    self._sim_now = stamp
+                log = self._sim_now if stamp is None else stamp
+            else:
+                log = now
+            writer.write(topic, data, log, log if stamp is None else stamp)
+
+    def _write_loop(self) -> None:
+        while not self._closing:
+            self._wake.wait(self._writer.flush_period_s / 4.0)
+            self._wake.clear()
+            self._drain()
+            self._writer.maybe_flush()
 
     def _on_change(self, name: str, value) -> None:
         if name == "flush_period_s":
             self._writer.flush_period_s = float(value)
-            self._start_timer(float(value))
-
-    def _start_timer(self, period: float) -> None:
-        if self._timer is not None:
-            self.destroy_timer(self._timer)
-        self._timer = self.create_timer(max(period / 4.0, 0.005), self._tick)
-
-    def _tick(self) -> None:
-        if not self._writer.finished:
-            self._writer.maybe_flush()
+            self._wake.set()
 
     # ---- end ---------------------------------------------------------------------------------
     def close(self) -> None:
-        """Finish the file (summary and index). Idempotent; later messages are dropped."""
-        if not self._writer.finished:
-            self._writer.finish()
-            total = sum(self.message_counts.values())
-            text = f"wrote {total} messages to {self.path}"
-            if self.context.ok():
-                self.get_logger().info(text)
-            else:  # after SIGINT the context is down and /rosout can no longer be published
-                print(f"[recorder] {text}", file=sys.stderr)
+        """Write every message received so far and finish the file (summary and index). Idempotent;
+        later messages are dropped."""
+        if self._writer.finished:
+            return
+        self._closing = True
+        self._wake.set()
+        self._thread.join()
+        self._drain()
+        self._writer.finish()
+        total = sum(self._writer.message_counts.values())
+        text = f"wrote {total} messages to {self.path}"
+        if self.context.ok():
+            self.get_logger().info(text)
+        else:  # after SIGINT the context is down and /rosout can no longer be published
+            print(f"[recorder] {text}", file=sys.stderr)
 
     def destroy_node(self):
         self.close()

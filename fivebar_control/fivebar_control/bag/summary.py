@@ -1,0 +1,171 @@
+"""The run a bag describes: its scenario and parameters, the live summary's dict, loop statistics.
+
+:func:`run_summary` gives ``{"scenario", "mode", **metrics.summarize(...)}`` - the keys of the live
+`fivebar cell` summary - then ``loop``: the plant's own loop figures as its last diagnostics report
+gives them (every key, values parsed back to numbers and flags), and for a real-time bag
+``loop_recorded``: the loop statistics computed from the bag's messages (:func:`loop_statistics`).
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from fivebar_sim.parameters import FiveBarParameters, ParameterError, load_parameters
+
+from ..metrics import RunRecord, summarize
+from .reader import BagError, RunInfo
+
+#: Period of the cell when the bag does not say [s].
+DEFAULT_PERIOD_S = 1e-3
+
+
+def run_scenario(info: RunInfo):
+    """The bag's scenario (fivebar_control.scenario.Scenario) or None; BagError if it does not load."""
+    if not info.scenario:
+        return None
+    from ..scenario import ScenarioError, scenario_from_mapping
+    try:
+        return scenario_from_mapping(info.scenario, name=info.scenario_name or "scenario")
+    except (ScenarioError, ParameterError) as exc:
+        raise BagError(f"{info.path}: the scenario in the bag's metadata does not load: {exc}") from None
+
+
+def run_parameters(info: RunInfo) -> tuple[FiveBarParameters, str]:
+    """Plant parameters from the bag's metadata (parameters, else the scenario), else nominal."""
+    if info.parameters:
+        try:
+            return FiveBarParameters.from_mapping(info.parameters), "bag metadata (parameters)"
+        except ParameterError as exc:
+            raise BagError(f"{info.path}: the parameters in the bag's metadata do not load: {exc}") from None
+    scenario = run_scenario(info)
+    if scenario is not None:
+        return scenario.plant_params, "bag metadata (scenario)"
+    return load_parameters(), "nominal (not in the bag)"
+
+
+def planned_crossings(info: RunInfo, params: FiveBarParameters) -> tuple[int | None, str]:
+    """Type 2 crossings of the plan: from planned_path waypoints, else from the metadata scenario."""
+    from ..trajectory import QuinticTrajectory, TrajectoryError
+    wps = info.planned_waypoints
+    if wps and len(wps) >= 2:
+        try:
+            return QuinticTrajectory(params, wps, 1.0).planned_crossings(), "planned_path"
+        except TrajectoryError as exc:
+            raise BagError(f"{info.path}: the planned_path of the bag is not a plan: {exc}") from None
+    scenario = run_scenario(info)
+    if scenario is not None:
+        return scenario.planned_crossings(), "metadata scenario"
+    return None, "unknown"
+
+
+def is_realtime(info: RunInfo) -> bool:
+    return info.mode == "realtime"
+
+
+def control_period_s(info: RunInfo) -> float:
+    scenario = run_scenario(info)
+    return scenario.control_period_s if scenario is not None else DEFAULT_PERIOD_S
+
+
+def _percentiles(v: np.ndarray, key: str) -> dict:
+    if v.size == 0:
+        return {f"{key}_p50_s": math.nan, f"{key}_p99_s": math.nan, f"{key}_max_s": math.nan}
+    p50, p99 = np.percentile(v, [50, 99])
+    return {f"{key}_p50_s": float(p50), f"{key}_p99_s": float(p99), f"{key}_max_s": float(v.max())}
+
+
+def longest_run(flags: np.ndarray) -> int:
+    """Length of the longest run of True in ``flags``."""
+    if not flags.any():
+        return 0
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], flags.astype(np.int8), [0]])))
+    return int((edges[1::2] - edges[::2]).max())
+
+
+def answer_latencies(stamp_ns: np.ndarray, answers_log_ns: np.ndarray, answers_stamp_ns: np.ndarray):
+    """(stamp answered [ns] and latency [s] of every answer to a known sample, late ones included;
+    first answer time per sample [ns], -1 where none). Answers name their sample by
+    :func:`fivebar_msgs_py.layout.array_stamp` of its stamp (a float64: 256 ns grid for wall clock)."""
+    keys = stamp_ns.astype(np.float64).astype(np.int64)     # the stamps as they travel in arrays
+    order = np.argsort(keys)
+    pos = np.clip(np.searchsorted(keys[order], answers_stamp_ns), 0, max(keys.size - 1, 0))
+    known = (answers_stamp_ns >= 0) & (keys.size > 0)
+    if keys.size:
+        known &= keys[order][pos] == answers_stamp_ns
+    sample = order[pos[known]]
+    answered = stamp_ns[sample]
+    latency = (answers_log_ns[known] - answered) * 1e-9
+    first = np.full(stamp_ns.size, np.iinfo(np.int64).max, np.int64)
+    np.minimum.at(first, sample, answers_log_ns[known])
+    return answered, latency, np.where(first == np.iinfo(np.int64).max, -1, first)
+
+
+def loop_statistics(info: RunInfo, period_s: float, pipeline_periods: int = 1) -> dict:
+    """Deadlines and latencies of a real-time bag, from its messages (receive times of the recorder).
+
+    Sample k (stamp s_k, wall clock) meets its deadline when a command answering it (state_stamp_ns
+    = s_k) is logged by ``s_k + pipeline_periods * period_s``; the last ``pipeline_periods`` samples
+    have no deadline in the bag. Latency: log time of every answer minus the stamp it answers, late
+    answers included. Jitter: |period between consecutive samples - period_s|. Keys of the plant's
+    diagnostics under ``loop.`` and the watchdog counters are added as the last report gives them."""
+    a = info.arrays
+    _, latency, first = answer_latencies(a.stamp_ns, a.answers_log_time_ns, a.answers_state_stamp_ns)
+    d = int(pipeline_periods)
+    due = a.stamp_ns + int(round(d * period_s * 1e9))
+    missed = (first < 0) | (first > due)
+    missed = missed[:max(missed.size - d, 0)]
+    deadlines = int(missed.size)
+    out = {"deadlines": deadlines, "missed_deadlines": int(np.count_nonzero(missed)),
+           "deadline_met_fraction": 1.0 - np.count_nonzero(missed) / deadlines if deadlines else math.nan,
+           "answers": int(latency.size), **_percentiles(latency, "latency"),
+           **_percentiles(np.abs(np.diff(a.stamp_ns) * 1e-9 - period_s), "jitter"),
+           "longest_miss_run": longest_run(missed)}
+    last = last_diagnostics(info.diagnostics)
+    out.update({k: v for k, v in plant_loop(info).items() if k.startswith("watchdog_")})
+    return out
+
+
+def diagnostic_value(text: str):
+    """A diagnostics KeyValue string back to the int, float or flag it was (else the text)."""
+    if text in ("True", "False"):
+        return text == "True"
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
+def plant_loop(info: RunInfo) -> dict:
+    """The plant's last diagnostics report, values parsed ({} when the bag has none)."""
+    return {k: diagnostic_value(v) for k, v in last_diagnostics(info.diagnostics).items()}
+
+
+def last_diagnostics(diagnostics) -> dict:
+    """'status name/key' -> value of the last DiagnosticArray of the bag (key alone with one status)."""
+    if not diagnostics:
+        return {}
+    return {(f"{st['name']}/{k}" if len(diagnostics[-1][1]) > 1 else k): v
+            for st in diagnostics[-1][1] for k, v in st["values"].items()}
+
+
+def run_summary(record: RunRecord, info: RunInfo, params: FiveBarParameters | None = None) -> dict:
+    """The live (`fivebar cell`) summary's dict for a bag: {"scenario", "mode", **summarize(...)},
+    then the loop statistics for a real-time bag."""
+    if params is None:
+        params, _ = run_parameters(info)
+    crossings, _ = planned_crossings(info, params)
+    name = info.scenario_name or Path(info.path or "bag").stem
+    out = {"scenario": name, "mode": info.mode or "unknown",
+           **summarize(record, params, crossings if crossings is not None else 0, info.controller or "unknown")}
+    loop = plant_loop(info)
+    if loop:
+        out["loop"] = loop
+    if is_realtime(info):
+        scenario = run_scenario(info)
+        out["loop_recorded"] = loop_statistics(info, control_period_s(info),
+                                               scenario.pipeline_periods if scenario else 1)
+    return out
