@@ -1,14 +1,16 @@
 """Control laws (fivebar_control): CTC (eq. 6), the virtual-constraint law (eqs. 8-36, five-bar eqs. 39-46),
-and the supervisor's blend (eq. 47)."""
+the supervisor's blend (eq. 47), and what the model refuses to evaluate."""
 import math
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
 from scipy.linalg import expm
 
 from fivebar_control.ctc import ComputedTorqueController
 from fivebar_control.headless import simulate
-from fivebar_control.model import ControlModel, PlatformState
+from fivebar_control.model import MAX_LOOP_GAP, ControlModel, ModelEvaluationError, PlatformState
 from fivebar_control.multi import ControlGains, MultiController
 from fivebar_control.scenario import scenario_from_mapping
 from fivebar_control.supervisor import NoFiniteCommandError, Supervisor, blend, blend_weight
@@ -317,3 +319,103 @@ def test_multicontroller_blends_on_the_locus_without_a_finite_ctc():
     out = mc.compute(pos, vel, desired((0.0, 0.15), (0.0, -1.0), position=(0.0, Y_LOCUS)))
     assert out.sigma == 1.0 and out.inverse_condition < 1e-12
     assert all(map(math.isfinite, out.torque)) and out.torque == out.vc_torque
+
+
+# ---- states the model cannot evaluate --------------------------------------------------------
+def assembled_joints(x, y, xd=0.0, yd=0.0):
+    """Encoder arrays (q11, q21, q12, q22, q13) and rates of the exact configuration at (x, y)."""
+    s = platform_state(x, y, xd, yd)
+    q13 = KIN.passive_angles(s.q11, s.q21, x, y)[2]
+    pos = [s.q11, s.q21, s.q12, s.q22, q13]
+    e1x, e1y, e2x, e2y = KIN.elbows(s.q11, s.q21)
+    w1 = ((x - e1x) * (yd - L * math.cos(s.q11) * s.qd11) - (y - e1y) * (xd + L * math.sin(s.q11) * s.qd11)) / L ** 2
+    w2 = ((x - e2x) * (yd - L * math.cos(s.q21) * s.qd21) - (y - e2y) * (xd + L * math.sin(s.q21) * s.qd21)) / L ** 2
+    return np.array(pos), np.array([s.qd11, s.qd21, w1 - s.qd11, w2 - s.qd21, w2 - w1])
+
+
+def test_an_all_zero_joint_state_is_refused_not_divided_by():
+    """Issue 9: zeros in every field (a JointState nobody measured) used to raise ZeroDivisionError."""
+    mc = MultiController(PARAMS, ControlGains())
+    d = desired((0.0, 0.15), (0.0, -1.0), position=(0.0, 0.15))
+    with pytest.raises(ModelEvaluationError, match="not an assembly"):
+        mc.compute(np.zeros(5), np.zeros(5), d)
+    model = ControlModel(PARAMS)
+    # the laws called on their own (as the candidate nodes do) get the same answer from the model
+    with pytest.raises(ModelEvaluationError):
+        model.state([0.0] * 5, [0.0] * 5)
+    for position, velocity, rule in (([math.nan] * 5, [0.0] * 5, "not finite"), ([0.1] * 3, [0.0] * 5, "at least 4"),
+                                     (["a"] * 5, [0.0] * 5, "at least 4"), ([0.0] * 5, [math.inf] * 5, "not finite")):
+        with pytest.raises(ModelEvaluationError, match=rule):
+            model.state(position, velocity)
+
+
+def test_type1_singularity_and_an_open_loop_are_refused():
+    model = ControlModel(PARAMS)
+    # leg 1 stretched along the x axis (q11 = q12 = 0, platform at y = 0): b1 = 0 exactly, B singular
+    stretched = PlatformState(0.0, 2.0, 0.0, 1.0, 0.0, 0.0, -A_DIST / 2 + 2 * L, 0.0, 0.0, 0.0)
+    with pytest.raises(ModelEvaluationError, match="Type 1"):
+        model.terms(stretched)
+    # an assembled sample passes; opening its loop by more than the tolerance does not
+    pos, vel = assembled_joints(0.01, 0.12)
+    model.state(pos, vel)
+    gap = MAX_LOOP_GAP * L
+    opened = pos.copy()
+    opened[2] += 1.5 * gap / L               # the distal link of leg 1 turns: its tip moves ~1.5 gap
+    with pytest.raises(ModelEvaluationError, match="not an assembly"):
+        model.state(opened, vel)
+
+
+FUZZ_FLOATS = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(-10.0, 10.0),
+                        st.sampled_from([0.0, -0.0, 1e-300, -1e-300, 1e150, 1e300, -1e308, math.pi]))
+FUZZ_SETTINGS = settings(max_examples=300, deadline=None, suppress_health_check=list(HealthCheck))
+
+
+def check_laws(position, velocity, d):
+    """Every law on one sample: a finite torque or ModelEvaluationError, never another error or a
+    non-finite torque (the CTC candidate alone may be (nan, nan), its value where A^-T is not
+    representable; the blend then refuses it unless its weight is 0)."""
+    mc = MultiController(PARAMS, ControlGains())
+    try:
+        out = mc.compute(position, velocity, d)
+    except ModelEvaluationError:
+        out = None
+    if out is not None:
+        assert all(map(math.isfinite, out.torque)) and 0.0 <= out.sigma <= 1.0
+    model = ControlModel(PARAMS)
+    try:
+        s = model.state(position, velocity)
+        t = model.terms(s)
+    except ModelEvaluationError:
+        assert out is None
+        return
+    ctc = ComputedTorqueController(model).torque(s, t, d)
+    assert all(map(math.isfinite, ctc)) or all(map(math.isnan, ctc))
+    try:
+        vc = VirtualConstraintController(model).torque(s, t, d)
+        assert all(map(math.isfinite, vc))
+    except ModelEvaluationError:
+        assert out is None
+
+
+@FUZZ_SETTINGS
+@given(st.lists(FUZZ_FLOATS, min_size=5, max_size=5), st.lists(FUZZ_FLOATS, min_size=5, max_size=5))
+def test_any_joint_state_gives_a_finite_command_or_a_model_error(position, velocity):
+    check_laws(np.array(position), np.array(velocity), desired((0.0, 0.15), (0.0, -1.0), position=(0.0, 0.1)))
+
+
+@FUZZ_SETTINGS
+@given(st.floats(-0.04, 0.04), st.floats(0.03, 0.16), st.lists(FUZZ_FLOATS, min_size=5, max_size=5),
+       st.floats(-1e-3, 1e-3), st.integers(0, 4))
+def test_assembled_states_with_any_velocity_or_a_perturbed_joint(x, y, velocity, delta, joint):
+    """Near the evaluable set: an assembled pose (also on the Type 2 locus) with arbitrary rates, one
+    joint perturbed up to 1 mrad."""
+    try:
+        pos, vel = assembled_joints(x, y)
+    except Exception:   # noqa: BLE001 - outside the working mode's workspace: not this property's input
+        assume(False)
+    pos[joint] += delta
+    d = desired((0.0, 0.15), (0.0, -1.0), position=(x, y))
+    check_laws(pos, vel, d)
+    check_laws(pos, np.array(velocity), d)
+    on_locus = assembled_joints(0.0, Y_LOCUS)
+    check_laws(on_locus[0], np.array(velocity), d)

@@ -7,9 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from fivebar_sim.dynamics import PinocchioFiveBar, RedundantKKTFiveBar, make_dynamics, rk4_step
+from fivebar_control.scenario import scenario_from_mapping
+from fivebar_sim.dynamics import FiveBarDynamicsBase, PinocchioFiveBar, RedundantKKTFiveBar, make_dynamics, rk4_step
 from fivebar_sim.kinematics import assembly_mode, smallest_singular_direction
-from fivebar_sim.parameters import load_parameters
+from fivebar_sim.parameters import FiveBarParameters, ParameterError, load_parameters
 from fivebar_sim.plant import CommandError, FiveBarPlant
 
 PARAMS = load_parameters()
@@ -89,8 +90,8 @@ def test_pinocchio_and_kkt_accelerations_agree(state, tau):
     sk, ak, q13k, xddk, qddk = platform_and_actuated(K, K.state_from_platform(*state), tau)
     assert np.max(np.abs(sp - sk)) < 1e-12 and np.max(np.abs(ap - ak)) < 1e-12
     scale_x, scale_q = 1.0 + np.max(np.abs(xddk)), 1.0 + np.max(np.abs(qddk))
-    assert np.max(np.abs(xddp - xddk)) < 1e-9 * scale_x
-    assert np.max(np.abs(qddp - qddk)) < 1e-9 * scale_q
+    assert np.max(np.abs(xddp - xddk)) < 1e-12 * scale_x
+    assert np.max(np.abs(qddp - qddk)) < 1e-12 * scale_q
 
 
 def test_integrated_trajectories_agree_through_a_crossing(free_runs):
@@ -306,3 +307,104 @@ def test_sensor_noise_is_reproducible_for_a_seed():
     clean = readings(PARAMS.ideal_sensors())
     err = (a - clean)[:, :5]
     assert 0.5 * noisy.joint_position_noise_std_rad < np.std(err) < 2.0 * noisy.joint_position_noise_std_rad
+
+
+def test_kkt_projection_is_the_generic_min_norm_projection():
+    """RedundantKKTFiveBar.project (written for the sparsity of [B A]) equals the base class's."""
+    K = RedundantKKTFiveBar(PARAMS)
+    rng = np.random.default_rng(5)
+    for state in STATES:
+        y = np.array(K.state_from_platform(*state)) + rng.normal(scale=[1e-7] * 4 + [1e-3] * 4)
+        fast, generic = np.array(K.project(tuple(y))), np.array(FiveBarDynamicsBase.project(K, tuple(y)))
+        assert np.max(np.abs(fast - generic)) < 1e-15 * (1 + np.max(np.abs(generic)))
+        assert K.loop_closure_error(tuple(fast)) < 1e-12      # one Gauss-Newton step from 1e-7 off
+
+
+# ---- plant options a controller does not know (issue 10) ----------------------------------------
+def test_plant_options_default_to_todays_plant_and_reach_it_through_a_scenario():
+    assert (PARAMS.velocity_measurement, PARAMS.torque_noise_std_Nm) == ("direct", (0.0, 0.0))
+    assert PARAMS.unmodelled_viscous_friction_Nms_per_rad == PARAMS.unmodelled_coulomb_friction_Nm == (0.0, 0.0)
+    assert PARAMS.plant_friction() == PARAMS
+    # a parameter file written before the options existed still loads, with the defaults
+    old = PARAMS.to_mapping()
+    for sec, key in (("dynamics", "unmodelled_viscous_friction_Nms_per_rad"), ("dynamics", "unmodelled_coulomb_friction_Nm"),
+                     ("actuators", "torque_noise_std_Nm"), ("sensors", "velocity_measurement")):
+        del old[sec][key]
+    assert FiveBarParameters.from_mapping(old) == PARAMS
+    scenario = scenario_from_mapping({
+        "waypoints": [[0.0, 0.15], [0.0, 0.12]], "segment_duration_s": 0.4, "controller": "multi",
+        "plant": {"dynamics": {"unmodelled_viscous_friction_Nms_per_rad": [1e-3, 2e-3]},
+                  "actuators": {"torque_noise_std_Nm": 0.01}, "sensors": {"velocity_measurement": "encoder_difference"}}})
+    plant = scenario.plant_params
+    assert plant.unmodelled_viscous_friction_Nms_per_rad == (1e-3, 2e-3) and plant.torque_noise_std_Nm == (0.01, 0.01)
+    assert plant.velocity_measurement == "encoder_difference"
+    assert FiveBarParameters.from_mapping(plant.to_mapping()) == plant
+    with pytest.raises(ParameterError, match="sensors.velocity_measurement"):
+        load_parameters(overrides={"sensors": {"velocity_measurement": "tachometer"}})
+    with pytest.raises(ParameterError, match="actuators.torque_noise_std_Nm"):
+        load_parameters(overrides={"actuators": {"torque_noise_std_Nm": -1.0}})
+
+
+def test_encoder_difference_velocity_is_the_quantised_position_difference_over_the_period():
+    params = dataclasses.replace(PARAMS, velocity_measurement="encoder_difference", joint_position_noise_std_rad=2e-5)
+    plant = FiveBarPlant(params, (0.01, 0.12), start_velocity_mps=(0.2, 0.1))
+    first, _ = plant.measure()
+    assert np.array_equal(first.velocity, np.zeros(5))          # no earlier reading yet
+    previous = first.position
+    for _ in range(30):
+        plant.step((0.03, -0.02))
+        joints, _ = plant.measure()
+        expected = (joints.position - previous) / plant.dt
+        assert np.max(np.abs(joints.velocity - expected)) <= 1e-12 * np.max(np.abs(expected))
+        again, _ = plant.measure()                                  # a second reading of the same sample
+        assert np.max(np.abs(again.velocity - (again.position - previous) / plant.dt)) <= 1e-12 * np.max(np.abs(expected))
+        previous = again.position
+        # the difference of readings quantised to 2^20 counts and noisy: close to the true rates, not equal
+        truth = np.array(plant.truth().joint_velocity)
+        assert np.max(np.abs(joints.velocity - truth)) < 0.5
+    # across the +-pi cut of q13 the difference is of the wrapped angle
+    assert abs(plant._encoder_difference([0.0, 0.0, 0.0, 0.0, -math.pi + 1e-4])[4]) < 1.0 / plant.dt
+
+
+def test_drive_torque_noise_has_the_configured_std_and_zero_mean():
+    std = (0.02, 0.05)
+    plant = FiveBarPlant(dataclasses.replace(PARAMS, torque_noise_std_Nm=std), (0.0, 0.13), substeps=1)
+    quiet = FiveBarPlant(PARAMS, (0.0, 0.13), substeps=1)
+    command = (0.05, -0.04)
+    noise = []
+    for _ in range(4000):
+        plant.step(command)
+        quiet.step(command)
+        noise.append(np.array(plant.applied) - command)
+        assert quiet.applied == command
+    noise = np.array(noise)
+    for i in range(2):
+        assert np.std(noise[:, i]) == pytest.approx(std[i], rel=0.05)
+        assert abs(np.mean(noise[:, i])) < 4 * std[i] / math.sqrt(len(noise))
+    assert abs(np.corrcoef(noise.T)[0, 1]) < 0.1
+    joints, imu = plant.measure()
+    assert np.array_equal(joints.effort, np.array(plant.applied))   # the drives report what they applied
+    # the sensors' noise stream is not disturbed by the drive's (the IMU's z reads gravity + the same noise)
+    assert imu.linear_acceleration[2] == quiet.measure()[1].linear_acceleration[2]
+
+
+@pytest.mark.parametrize("backend", BACKEND_NAMES)
+def test_unmodelled_friction_opposes_the_plant_by_its_torque_and_the_model_never_sees_it(backend):
+    from fivebar_control.model import ControlModel
+    uv, uc = (3e-3, 1e-3), (5e-3, 2e-3)
+    params = dataclasses.replace(PARAMS, unmodelled_viscous_friction_Nms_per_rad=uv, unmodelled_coulomb_friction_Nm=uc)
+    rough, nominal = make_dynamics(params, backend), make_dynamics(PARAMS, backend)
+    y = rough.state_from_platform(0.01, 0.11, 0.3, -0.25)
+    qd1, qd2 = rough.joints(y, (0.0,) * 4)[1][:2]
+    vs = PARAMS.coulomb_velocity_scale_rad_s
+    extra = (uv[0] * qd1 + uc[0] * math.tanh(qd1 / vs), uv[1] * qd2 + uc[1] * math.tanh(qd2 / vs))
+    assert min(map(abs, extra)) > 1e-4
+    tau = (0.1, -0.05)
+    # the plant with unmodelled friction moves as the nominal plant driven by tau minus that friction
+    a = rough.acceleration(y, tau)
+    b = nominal.acceleration(y, (tau[0] - extra[0], tau[1] - extra[1]))
+    assert np.max(np.abs(np.array(a) - b)) < 1e-12 * (1 + np.max(np.abs(b)))
+    assert np.max(np.abs(np.array(a) - nominal.acceleration(y, tau))) > 1e-3
+    # a controller built from the same parameter set models only the identified friction of eq. 37
+    model = ControlModel(params)
+    assert model.params.friction_torque(qd1, qd2) == PARAMS.friction_torque(qd1, qd2)

@@ -273,3 +273,28 @@ def test_type1_measure_vanishes_when_a_leg_is_stretched():
         assert m < prev
         prev = m
     assert prev < 1e-3
+
+
+def test_eq1_terms_of_a_run_are_the_per_sample_terms():
+    """constraint_terms, platform_from_chains and inverse_condition_number take numpy arrays of samples
+    (metrics, bag analysis) and give each sample's scalar result (the controllers' path)."""
+    rng = np.random.default_rng(7)
+    pts = workspace_points(KIN, KIN.branches, n=12)
+    rows = []
+    for x, y in pts:
+        q11, q21 = KIN.inverse_kinematics(x, y)
+        q12, q22, _ = KIN.passive_angles(q11, q21, x, y)
+        rows.append((q11, q21, q12, q22, *rng.normal(size=4)))
+    q11, q21, q12, q22, qd11, qd12, qd21, qd22 = np.array(rows).T
+    px, py, vx, vy, gap = KIN.platform_from_chains(q11, q12, q21, q22, qd11, qd12, qd21, qd22)
+    terms = KIN.constraint_terms(px, py, q11, q21, vx, vy, qd11, qd21)
+    inv = inverse_condition_number(*terms[:4])
+    assert isinstance(inv, np.ndarray) and inv.shape == (len(rows),)
+    for k, row in enumerate(rows):
+        scalar = KIN.platform_from_chains(row[0], row[2], row[1], row[3], *row[4:])
+        assert np.allclose([px[k], py[k], vx[k], vy[k], gap[k]], scalar, rtol=1e-14, atol=1e-16)
+        t = KIN.constraint_terms(*scalar[:2], row[0], row[1], *scalar[2:4], row[4], row[6])
+        assert np.allclose([v[k] for v in terms], t, rtol=1e-13, atol=1e-16)
+        assert inv[k] == pytest.approx(inverse_condition_number(*t[:4]), rel=1e-13)
+        assert gap[k] < 1e-15                     # exact configurations close the loop
+    assert inverse_condition_number(*(np.zeros(3),) * 4).tolist() == [0.0, 0.0, 0.0]
