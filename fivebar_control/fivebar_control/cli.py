@@ -12,7 +12,7 @@ import argparse
 import sys
 
 from fivebar_msgs_py.realtime import DEFAULT_RT_PRIORITY, MAX_PRIORITY
-from fivebar_msgs_py.rules import Rule, RuleError
+from fivebar_msgs_py.rules import argparse_type
 from fivebar_sim.loop import PIPELINE_PERIODS
 
 from .bag.cli import add_commands, print_summary
@@ -26,21 +26,6 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--controller", choices=("multi", "ctc"),
                         help="override the scenario's controller (ctc: computed torque control alone)")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
-
-
-def rule_type(rule: Rule):
-    """argparse ``type`` that checks a number with its quantity's one rule (fivebar_msgs_py.rules)."""
-    def parse(text: str):
-        try:
-            value = float(text) if not rule.integer else int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{rule.key}: must be {rule.text}, got {text!r}") from None
-        try:
-            return rule.check(value)
-        except RuleError as exc:
-            raise argparse.ArgumentTypeError(str(exc)) from None
-    parse.__name__ = rule.key
-    return parse
 
 
 def scenario_from_args(args):
@@ -87,7 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
                       help=f"realtime mode: SCHED_FIFO priority of the control path (plant P, controllers and "
                       f"supervisor P-1, trajectory generator P-2; recorder normal); 0: normal scheduling "
                       f"(default {DEFAULT_RT_PRIORITY}, at most {MAX_PRIORITY})")
-    cell.add_argument("--pipeline-periods", type=rule_type(PIPELINE_PERIODS), metavar="D",
+    cell.add_argument("--pipeline-periods", type=argparse_type(PIPELINE_PERIODS), metavar="D",
                       help="pipeline depth d: the command answering sample k is applied at tick k + d "
                       "(default: the scenario's pipeline_periods, 1)")
     cell.set_defaults(func=cmd_cell)

@@ -6,6 +6,7 @@ accepted by every other, and every refusal says the key and the rule.
 """
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import math
 from typing import Any
@@ -83,3 +84,22 @@ MAX_INTEGRATOR_STEPS = Rule("limits.integrator_steps", "most RK4 steps of one ru
                             1, 1e10, integer=True)
 #: Default bounds: ten minutes of sim time, a million periods, ten million RK4 steps.
 DEFAULT_LIMITS = {"sim_time_s": 600.0, "periods": 1_000_000, "integrator_steps": 10_000_000}
+#: Replay of a bag: time scale and the lock-step gate's wait per instant.
+REPLAY_RATE = Rule("rate", "replay time scale (2: twice as fast)", 0.0, 1e6, exclusive_minimum=True)
+GATE_TIMEOUT_S = Rule("gate_timeout_s", "lock-step gate timeout per instant [s]", 0.0, 3600.0,
+                      exclusive_minimum=True)
+
+
+def argparse_type(rule: Rule):
+    """An argparse ``type`` that checks a command-line number with its quantity's rule."""
+    def parse(text: str):
+        try:
+            value = int(text) if rule.integer else float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{rule.key}: must be {rule.text}, got {text!r}") from None
+        try:
+            return rule.check(value)
+        except RuleError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+    parse.__name__ = rule.key
+    return parse

@@ -14,6 +14,8 @@ import json
 import os
 import sys
 
+from fivebar_msgs_py.rules import GATE_TIMEOUT_S, REPLAY_RATE, argparse_type
+
 
 def print_summary(summary: dict, as_json: bool) -> None:
     """A run summary as ``key  value`` lines (nested mappings as ``key.sub``), or as JSON."""
@@ -104,7 +106,8 @@ def cmd_replay(args) -> int:
     from .replay import replay
     rclpy.init()
     try:
-        result = replay(args.bag, topics=args.topics, rate=1.0 if args.rate is None else args.rate, lockstep=args.lockstep,
+        result = replay(args.bag, topics=args.topics, rate=1.0 if args.rate is None else args.rate,
+                        lockstep=args.lockstep,
                         gate_topic=args.gate_topic, gate_timeout_s=args.gate_timeout_s,
                         wait_subscribers_s=args.wait_subscribers_s)
     except _errors() as exc:

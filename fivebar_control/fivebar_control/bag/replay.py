@@ -21,6 +21,7 @@ import rclpy
 from rclpy.node import Node
 
 from fivebar_msgs_py import layout, qos
+from fivebar_msgs_py.rules import GATE_TIMEOUT_S, REPLAY_RATE
 from fivebar_msgs_py.node_tools import make_executor
 
 from . import cdr
@@ -87,8 +88,8 @@ class Replayer(Node):
     def __init__(self, path: str | os.PathLike, *, topics: Sequence[str] | None = None, rate: float = 1.0,
                  lockstep: bool = False, gate_topic: str | None = None, gate_timeout_s: float = 5.0,
                  node_name: str = "replay", plan: tuple[dict, str] | None = None, **kwargs):
-        if not (rate > 0):
-            raise ValueError(f"rate must be > 0, got {rate!r}")
+        REPLAY_RATE.check(rate)
+        GATE_TIMEOUT_S.check(gate_timeout_s)
         super().__init__(node_name, **kwargs)
         self.path = os.fspath(path)
         self.plan, self.namespace = plan if plan is not None else plan_topics(self.path, topics)
