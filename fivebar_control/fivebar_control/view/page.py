@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import mechanism as mech
-from ..bag.analyze import run_parameters, run_summary
+from ..bag.summary import run_parameters, run_scenario, run_summary
 from ..bag.reader import RunInfo, read_run
 from ..metrics import RunRecord, inverse_condition_numbers
 
@@ -50,14 +50,19 @@ def _numbers(values, decimals: int = 6) -> list:
     return [float(v) if math.isfinite(v) else None for v in a]
 
 
-def _epsilon(info: RunInfo) -> float | None:
-    if not info.scenario:
-        return None
-    from ..scenario import scenario_from_mapping
-    try:
-        return float(scenario_from_mapping(info.scenario).gains.epsilon)
-    except Exception:  # noqa: BLE001 - the page says 'eps unknown'
-        return None
+def flat_summary(summary: dict, prefix: str = "") -> dict:
+    """The summary with nested mappings flattened ('loop.key'), non-finite floats as None (JSON)."""
+    out = {}
+    for key, value in summary.items():
+        if isinstance(value, dict):
+            out.update(flat_summary(value, f"{prefix}{key}."))
+        elif isinstance(value, float) and not math.isfinite(value):
+            out[f"{prefix}{key}"] = None
+        elif isinstance(value, (str, int, float, bool)) or value is None:
+            out[f"{prefix}{key}"] = value
+        else:
+            out[f"{prefix}{key}"] = str(value)
+    return out
 
 
 def view_data(record: RunRecord, info: RunInfo, max_frames: int = DEFAULT_MAX_FRAMES) -> dict:
@@ -99,7 +104,8 @@ def view_data(record: RunRecord, info: RunInfo, max_frames: int = DEFAULT_MAX_FR
         "tau1": _numbers(record.command[rows, 0]), "tau2": _numbers(record.command[rows, 1]),
         "app1": _numbers(record.applied_torque[rows, 0]), "app2": _numbers(record.applied_torque[rows, 1]),
     })
-    summary = run_summary(record, info, params)
+    summary = flat_summary(run_summary(record, info, params))
+    scenario = run_scenario(info)
     return {
         "title": f"{summary['scenario']} ({summary['controller']}, {summary['mode']})",
         "bag": os.path.basename(info.path), "samples": n, "stride": stride, "frames": len(rows),
@@ -110,7 +116,7 @@ def view_data(record: RunRecord, info: RunInfo, max_frames: int = DEFAULT_MAX_FR
                   for line in view.locus(m, box, 401)] for m in modes],
         "working_modes": [list(m) for m in modes],
         "waypoints": [list(map(float, p)) for p in waypoints] if waypoints else None,
-        "torque_limit_Nm": float(max(params.torque_limit_Nm)), "epsilon": _epsilon(info),
+        "torque_limit_Nm": float(max(params.torque_limit_Nm)), "epsilon": float(scenario.gains.epsilon) if scenario else None,
         "colours": {"mode_pos": mech.MODE_COLOURS[1], "mode_neg": mech.MODE_COLOURS[-1],
                     "platform": mech.PLATFORM_COLOUR, "base_joint": mech.BASE_JOINT_COLOUR,
                     "base_link": mech.BASE_LINK_COLOUR, "locus": mech.LOCUS_COLOUR,
@@ -139,7 +145,7 @@ def render_html(data: dict) -> str:
     payload = json.dumps(data, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
     return (_TEMPLATE.replace("@TITLE@", html.escape(data["title"]))
             .replace("@BAG@", html.escape(data["bag"]))
-            .replace("@NOTE@", html.escape(decimation_note(data)))
+            .replace("@NOTE@", html.escape(decimation_note(data), quote=False))
             .replace("@SUMMARY@", _summary_rows(data["summary"]))
             .replace("@DATA@", payload))
 
