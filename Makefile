@@ -13,7 +13,7 @@ export FASTDDS_DEFAULT_PROFILES_FILE ?= $(FASTRTPS_DEFAULT_PROFILES_FILE)
 
 PACKAGES := fivebar_msgs_py fivebar_sim fivebar_control
 
-.PHONY: run test bench venv clean
+.PHONY: run test bench venv browser clean
 
 venv: $(STAMP)
 
@@ -26,8 +26,17 @@ $(STAMP): requirements.txt $(foreach p,$(PACKAGES),$(p)/setup.py)
 run: $(STAMP)
 	$(BIN)/fivebar cell --scenario paper --mode lockstep
 
-test: $(STAMP)
+test: $(STAMP) browser
 	$(BIN)/python -m pytest -q tests $(foreach p,$(PACKAGES),$(p)/test)
+
+# Debian's chromium for the replay page's browser test (tests/test_view_replay_page.py, which skips
+# and says so without it); installed only when missing and apt-get can run (as root).
+browser:
+	@if [ -x /usr/bin/chromium ]; then :; \
+	elif command -v apt-get >/dev/null 2>&1 && [ "$$(id -u)" = 0 ]; then \
+		{ apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium; } \
+		|| echo "make browser: apt-get could not install chromium: the browser test will skip"; \
+	else echo "make browser: no /usr/bin/chromium and no apt-get as root: the browser test will skip"; fi
 
 bench: $(STAMP)
 	for b in bench/bench_*.py; do $(BIN)/python $$b || exit 1; done
