@@ -15,6 +15,8 @@ DEFAULT_ROOT = Path("sweeps")
 def add_command(sub) -> None:
     p = sub.add_parser("sweep", help="run a robustness study (many headless runs on Dask) into a Parquet table")
     p.add_argument("study", help="study YAML, or an existing study table (directory or results.parquet)")
+    p.add_argument("--runs", type=int, metavar="N",
+                   help="run the study's first N runs only (the same rows as in the full study, which resumes them)")
     p.add_argument("--out", help="table directory (default sweeps/<study name>/); a re-run resumes it")
     p.add_argument("--scheduler", help="address of a running Dask scheduler (default: a LocalCluster here)")
     p.add_argument("--workers", type=int, help="LocalCluster worker processes (default: one per core)")
@@ -48,6 +50,8 @@ def cmd_sweep(args) -> int:
         out_dir = source.parent if source.suffix == ".parquet" else source
     else:
         study = load_study(source)
+        if args.runs is not None:
+            study = study.with_runs(args.runs)
         out_dir = Path(args.out) if args.out else DEFAULT_ROOT / study.name
     ref = str(source) if args.out is None or _is_table(source) else f"{source} --out {out_dir}"
 
@@ -73,7 +77,8 @@ def cmd_sweep(args) -> int:
                             progress=not args.no_progress)
         for line in table_summary_lines(outcome, study):
             print(line)
-        print(f"table: {out_dir / 'results.parquet'}")
+        if outcome.table is not None:
+            print(f"table: {out_dir / 'results.parquet'}")
         table, interrupted = outcome.table, outcome.interrupted
     if args.report:
         from .report import write_report

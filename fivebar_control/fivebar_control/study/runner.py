@@ -191,15 +191,43 @@ def check_first_run(study: Study) -> None:
 
 def start_client(scheduler: str | None, workers: int | None):
     """A Dask client: on ``scheduler`` if given, else on a LocalCluster of one single-threaded worker
-    process per core. Returns (client, cluster or None)."""
+    process per core. Returns (client, cluster or None).
+
+    The local workers start with SIGINT ignored (a child keeps an ignored signal, and Python then
+    installs no KeyboardInterrupt handler): a ^C reaches the driver alone, which stops them cleanly."""
     import logging
+    import signal
     from dask.distributed import Client, LocalCluster
 
     if scheduler:
         return Client(scheduler, timeout="30s"), None
-    cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.ERROR)
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=logging.ERROR)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     return Client(cluster), cluster
+
+
+class _PartWriter:
+    """Rows buffered and written as a new part file every FLUSH_INTERVAL_S (atomically)."""
+
+    def __init__(self, study: Study, out_dir: Path):
+        self.study, self.out_dir, self.rows = study, out_dir, []
+        self.last = time.monotonic()
+
+    def add(self, row: dict) -> None:
+        self.rows.append(row)
+        if time.monotonic() - self.last > FLUSH_INTERVAL_S:
+            self.flush()
+
+    def flush(self) -> None:
+        if self.rows:
+            name = f"part-{time.time_ns()}-{os.getpid()}.parquet"
+            _write_atomic(rows_table(self.rows, self.study), self.out_dir / PARTS_DIR / name)
+            self.rows = []
+        self.last = time.monotonic()
 
 
 def run_sweep(study: Study, out_dir: str | Path, *, client=None, scheduler: str | None = None,
@@ -209,8 +237,8 @@ def run_sweep(study: Study, out_dir: str | Path, *, client=None, scheduler: str 
 
     ``client``: an existing dask.distributed Client (else one is started and shut down here).
     ``timeout_s``: bound on the whole call (TimeoutError past it; the finished rows are saved).
-    ``on_row(row, n_done)`` is called after each row; raising KeyboardInterrupt there (or ^C) stops
-    the sweep cleanly: pending runs are cancelled, every finished row is saved."""
+    ``on_row(row, n_done)`` is called after each row; raising KeyboardInterrupt there (or ^C at any
+    point) stops the sweep cleanly: pending runs are cancelled, every finished row is saved."""
     from dask.distributed import as_completed
     from tqdm import tqdm
 
@@ -220,50 +248,35 @@ def run_sweep(study: Study, out_dir: str | Path, *, client=None, scheduler: str 
     skipped = study.runs - len(todo)
     t0 = time.perf_counter()
     interrupted, ran, failed = False, 0, 0
-    if todo:
-        check_first_run(study)
-        own = client is None
-        cluster = None
-        if own:
-            client, cluster = start_client(scheduler, workers)
-        buffer: list[dict] = []
-        last_flush = time.monotonic()
-
-        def flush() -> None:
-            nonlocal last_flush
-            if buffer:
-                name = f"part-{time.time_ns()}-{os.getpid()}.parquet"
-                _write_atomic(rows_table(buffer, study), out_dir / PARTS_DIR / name)
-                buffer.clear()
-            last_flush = time.monotonic()
-
-        futures = []
-        bar = tqdm(total=study.runs, initial=skipped, unit="run", desc=study.name, disable=not progress,
-                   smoothing=0.05)
-        try:
+    writer, own, cluster, futures = _PartWriter(study, out_dir), client is None, None, []
+    bar = tqdm(total=study.runs, initial=skipped, unit="run", desc=study.name, disable=not (progress and todo),
+               smoothing=0.05)
+    try:
+        if todo:
+            check_first_run(study)
+            if own:
+                client, cluster = start_client(scheduler, workers)
             futures = client.map(run_one, [study] * len(todo), todo, pure=False)
             for future in as_completed(futures, timeout=timeout_s):
                 row = future.result()
-                buffer.append(row)
+                writer.add(row)
                 ran += 1
-                bar.update(1)
                 failed += not row["success"]
                 bar.set_postfix(failed=failed, refresh=False)
-                if time.monotonic() - last_flush > FLUSH_INTERVAL_S:
-                    flush()
+                bar.update(1)
                 if on_row is not None:
                     on_row(row, ran)
-        except KeyboardInterrupt:
-            interrupted = True
-        finally:
-            bar.close()
-            flush()
-            if futures:
-                client.cancel(futures)
-            if own:
-                client.close()
-                if cluster is not None:
-                    cluster.close()
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        bar.close()
+        writer.flush()
+        if futures:
+            client.cancel(futures)
+        if own and client is not None:
+            client.close()
+        if cluster is not None:
+            cluster.close()
     table = merge_parts(out_dir)
     return SweepOutcome(table, ran, skipped, interrupted, time.perf_counter() - t0)
 

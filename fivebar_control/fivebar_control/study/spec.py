@@ -156,8 +156,12 @@ class Study:
     @property
     def fingerprint(self) -> str:
         """Hash of everything that decides a run's inputs (not ``runs``: a study can be extended)."""
-        text = json.dumps({k: v for k, v in self.source.items() if k not in ("runs", "report")}, sort_keys=True)
+        text = json.dumps({k: v for k, v in self.source.items() if k not in ("name", "runs", "report")}, sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    def with_runs(self, runs: int) -> "Study":
+        """The same study cut to (or extended to) ``runs`` runs: the same inputs run by run."""
+        return study_from_mapping({**self.source, "runs": runs}, name=self.name)
 
     @property
     def grid_size(self) -> int:
@@ -194,7 +198,7 @@ class Study:
 
     def scenario_mapping(self, inputs: Mapping[str, Any]) -> dict[str, Any]:
         """The run's scenario: the base, the fixed overrides, then the run's inputs."""
-        data = copy.deepcopy(dict(self.base))
+        data = {**copy.deepcopy(dict(self.base)), "name": self.name}
         for key, value in {**self.fixed, **inputs}.items():
             set_key(data, key, value)
         if self.random_path is not None and not self.random_path.rest_outside_vc_band:
@@ -288,8 +292,9 @@ def study_from_mapping(data: Mapping[str, Any], study_dir: Path | None = None, n
         if not (isinstance(pair, list) and len(pair) == 2 and all(isinstance(k, str) for k in pair)):
             raise StudyError(f"report.maps[{i}]: expected two key paths, got {pair!r}")
         maps.append((pair[0], pair[1]))
-    source = {**plain(dict(data)), "base": plain(base), "_base_dir": base_dir}
-    study = Study(name=str(data.get("name", name)), runs=runs, seed=seed, base=base, base_dir=base_dir,
+    name = str(data.get("name", name))
+    source = {**plain(dict(data)), "name": name, "base": plain(base), "_base_dir": base_dir}
+    study = Study(name=name, runs=runs, seed=seed, base=base, base_dir=base_dir,
                   fixed=plain(dict(fixed)), sampled=sampled, grid=grid, random_path=random_path,
                   maps=tuple(maps), source=source)
     for a, b in study.maps:
