@@ -21,6 +21,8 @@ from fivebar_sim.parameters import FiveBarParameters
 #: Largest distance between the two chains' tips [fraction of the link length] of an evaluable sample;
 #: encoder quantisation and noise open the measured loop by orders of magnitude less.
 MAX_LOOP_GAP = 0.02
+#: Largest sum of |q11|, |q21|, |q12|, |q22| [rad] (and of their rates [rad/s]) of an evaluable sample.
+MAX_READING = 1e9
 
 
 class ModelEvaluationError(ValueError):
@@ -73,11 +75,12 @@ def _readings(values, name: str) -> tuple[float, float, float, float]:
     except (TypeError, ValueError, IndexError, KeyError, OverflowError) as exc:
         raise ModelEvaluationError(f"joint {name}: expected at least 4 numbers (q11, q21, q12, q22), "
                                    f"got {values!r} ({exc})") from None
-    total = a + b + c + d
-    if total - total != 0.0:   # a NaN or an infinity among them (or their sum overflows)
+    if not abs(a) + abs(b) + abs(c) + abs(d) <= MAX_READING:   # also false for a NaN
         for key, v in zip(_JOINT_KEYS, (a, b, c, d)):
             if not math.isfinite(v):
                 raise ModelEvaluationError(f"joint {name} of {key} is not finite: {v!r}")
+        raise ModelEvaluationError(f"joint {name}s {(a, b, c, d)!r}: beyond {MAX_READING:g} rad (rad/s) in sum, "
+                                   "not a measurement")
     return a, b, c, d
 
 

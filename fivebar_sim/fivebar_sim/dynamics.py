@@ -187,7 +187,9 @@ class RedundantKKTFiveBar(FiveBarDynamicsBase):
         s11 = (r2x * r2x + r2y * r2y) * im + b2 * b2 * iz2
         g0 = -c1 - b1 * t1 * iz1
         g1 = -c2 - b2 * t2 * iz2
-        lam1, lam2 = _solve_symmetric_2x2(s00, s01, s11, g0, g1)
+        det = s00 * s11 - s01 * s01                                   # (inline: the hot path)
+        lam1 = (s11 * g0 - s01 * g1) / det
+        lam2 = (-s01 * g0 + s00 * g1) / det
         return ((t1 + b1 * lam1) * iz1, (t2 + b2 * lam2) * iz2,
                 (r1x * lam1 + r2x * lam2) * im, (r1y * lam1 + r2y * lam2) * im)
 

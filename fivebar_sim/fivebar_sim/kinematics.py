@@ -19,6 +19,10 @@ import numpy as np
 from .parameters import FiveBarParameters
 
 
+#: math for floats, numpy for arrays of samples (``_TRIG[type(v) is np.ndarray]``): one formula serves both.
+_TRIG = (math, np)
+
+
 class UnreachableError(ValueError):
     """A platform position that no configuration of the requested working mode reaches."""
 
@@ -37,23 +41,29 @@ class FiveBarKinematics:
         self.a = params.actuated_joint_distance_m
         self.l = params.link_length_m
         self.base = ((-self.a / 2.0, 0.0), (self.a / 2.0, 0.0))
+        self._base1x, self._base2x = self.base[0][0], self.base[1][0]
         self.branches = params.working_mode_branches
 
     # ---- positions (floats, or numpy arrays of samples) -------------------------------------
     def elbows(self, q11, q21) -> tuple:
         """(A12x, A12y, A22x, A22y) [m]."""
-        trig = _trig(q11)
+        trig = _TRIG[type(q11) is np.ndarray]
         l, (b1, b2) = self.l, self.base
         return (b1[0] + l * trig.cos(q11), l * trig.sin(q11),
                 b2[0] + l * trig.cos(q21), l * trig.sin(q21))
 
+    def _chain(self, base_x, q, q_passive, qd, qd_passive) -> tuple:
+        """Tip position [m] and velocity [m/s] of one serial chain (actuated angle q, passive q_passive)."""
+        trig = _TRIG[type(q) is np.ndarray]
+        l, t, w = self.l, q + q_passive, qd + qd_passive
+        c, s, ct, st = trig.cos(q), trig.sin(q), trig.cos(t), trig.sin(t)
+        return base_x + l * c + l * ct, l * s + l * st, -l * s * qd - l * st * w, l * c * qd + l * ct * w
+
     def chain_tips(self, q11, q12, q21, q22) -> tuple:
         """Platform position reached by chain 1 and by chain 2 as open serial chains [m]."""
-        trig = _trig(q11)
-        e1x, e1y, e2x, e2y = self.elbows(q11, q21)
-        l = self.l
-        return (e1x + l * trig.cos(q11 + q12), e1y + l * trig.sin(q11 + q12),
-                e2x + l * trig.cos(q21 + q22), e2y + l * trig.sin(q21 + q22))
+        x1, y1, _, _ = self._chain(self._base1x, q11, q12, 0.0, 0.0)
+        x2, y2, _, _ = self._chain(self._base2x, q21, q22, 0.0, 0.0)
+        return x1, y1, x2, y2
 
     def inverse_kinematics(self, x: float, y: float, branches: tuple[int, int] | None = None) -> tuple[float, float]:
         """Actuated angles (q11, q21) [rad] for platform (x, y) in a working mode (default: the configured one)."""
@@ -97,11 +107,11 @@ class FiveBarKinematics:
 
         A = [(x - A12)^T; (x - A22)^T] [m], B = diag(b1, b2) [m^2/rad] and the bias c = Adot xd + Bdot qd
         [m^2/s^2] of A xdd + B qdd + c = 0. Floats, or numpy arrays of samples (then vectorised)."""
-        trig = _trig(q11)
-        l = self.l
-        c1, s1, c2, s2 = trig.cos(q11), trig.sin(q11), trig.cos(q21), trig.sin(q21)
-        r1x, r1y = x - self.base[0][0] - l * c1, y - l * s1   # x - A12
-        r2x, r2y = x - self.base[1][0] - l * c2, y - l * s2   # x - A22
+        trig = _TRIG[type(q11) is np.ndarray]
+        l, cos, sin = self.l, trig.cos, trig.sin
+        c1, s1, c2, s2 = cos(q11), sin(q11), cos(q21), sin(q21)
+        r1x, r1y = x - self._base1x - l * c1, y - l * s1   # x - A12
+        r2x, r2y = x - self._base2x - l * c2, y - l * s2   # x - A22
         # d/dt[(x - P) . (xd - Pd)] - (x - P) . (xdd - P' qdd) = |xd - Pd|^2 - (x - P) . P'' qd^2
         v1x, v1y = xd + l * s1 * qd11, yd - l * c1 * qd11      # xd - d(A12)/dt
         v2x, v2y = xd + l * s2 * qd21, yd - l * c2 * qd21
@@ -121,21 +131,16 @@ class FiveBarKinematics:
 
     def platform_velocity(self, q11, q12, qd11, qd12) -> tuple:
         """Platform velocity [m/s] from one chain (well-conditioned at Type 2, unlike FK from q11, q21)."""
-        trig = _trig(q11)
-        l = self.l
-        t = q11 + q12
-        w = qd11 + qd12
-        return (-l * trig.sin(q11) * qd11 - l * trig.sin(t) * w, l * trig.cos(q11) * qd11 + l * trig.cos(t) * w)
+        return self._chain(0.0, q11, q12, qd11, qd12)[2:]
 
     def platform_from_chains(self, q11, q12, q21, q22, qd11=0.0, qd12=0.0, qd21=0.0, qd22=0.0) -> tuple:
         """Platform (x, y, xd, yd) [m, m/s] from both serial chains' encoders, averaged over the legs.
 
         Unlike the forward kinematics from (q11, q21) alone, this stays well-conditioned on the Type 2
         locus. Also returns the loop gap |tip 1 - tip 2| [m] (0 for an assembled mechanism)."""
-        x1, y1, x2, y2 = self.chain_tips(q11, q12, q21, q22)
-        v1x, v1y = self.platform_velocity(q11, q12, qd11, qd12)
-        v2x, v2y = self.platform_velocity(q21, q22, qd21, qd22)
-        gap = _trig(q11).hypot(x1 - x2, y1 - y2)
+        x1, y1, v1x, v1y = self._chain(self._base1x, q11, q12, qd11, qd12)
+        x2, y2, v2x, v2y = self._chain(self._base2x, q21, q22, qd21, qd22)
+        gap = _TRIG[type(q11) is np.ndarray].hypot(x1 - x2, y1 - y2)
         return 0.5 * (x1 + x2), 0.5 * (y1 + y2), 0.5 * (v1x + v2x), 0.5 * (v1y + v2y), gap
 
     def platform_acceleration(self, q11: float, q12: float, qd11: float, qd12: float,
@@ -149,11 +154,6 @@ class FiveBarKinematics:
 
 
 # ---- Type 1 / Type 2 measures ------------------------------------------------------------------
-def _trig(value):
-    """math for floats, numpy for arrays of samples: one formula serves both."""
-    return np if isinstance(value, np.ndarray) else math
-
-
 def inverse_condition_number(a11, a12, a21, a22):
     """1/cond(A) = sigma_min / sigma_max of A = [[a11, a12], [a21, a22]] (0 on the Type 2 locus).
 
