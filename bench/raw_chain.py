@@ -1,9 +1,11 @@
 """A raw rclpy chain with the cell's topology and message types but trivial callbacks: the transport's limit.
 
-    plant --joint_states--> traj --desired--> ctc, vc --candidates--> supervisor --command--> plant
-(ctc, vc and supervisor also take joint_states). Lock-step: the plant publishes the next sample when the
+    plant --joint_states--> ctc, vc --candidates--> supervisor --command--> plant
+(traj publishes the desired motion of the next sample on each sample, off the critical path, as the
+cell's trajectory generator does). Lock-step: the plant publishes the next sample when the
 command for the last one arrives. Real time: the plant ticks a 1 kHz wall timer.
-Run one node per process with `python bench/raw_chain.py NODE MODE SECONDS`, or use `run_chain`.
+Run one node per process with `python bench/raw_chain.py NODE MODE SECONDS [PRIORITY]`, or use `run_chain`.
+The answer to sample k is due at tick k + d (``pipeline_periods``), as in the cell's plant.
 """
 from __future__ import annotations
 
@@ -23,8 +25,11 @@ from std_msgs.msg import Float64MultiArray  # noqa: E402
 
 from fivebar_msgs_py import qos  # noqa: E402
 from fivebar_msgs_py.node_tools import make_executor, spin_until  # noqa: E402
+from fivebar_msgs_py.realtime import SchedulingRequest, apply_scheduling, scheduled  # noqa: E402
+from fivebar_sim.loop import StepScheduler  # noqa: E402
 
 NAMES = ("plant", "traj", "ctc", "vc", "supervisor")
+PERIOD_NS = 1_000_000
 
 
 def _stamp(msg: JointState) -> int:
@@ -32,56 +37,55 @@ def _stamp(msg: JointState) -> int:
 
 
 class RawPlant:
-    def __init__(self, node, mode: str):
+    """The cell plant's protocol (fivebar_sim.loop.StepScheduler: deadlines, pipeline depth d, latency of
+    every answer) with a trivial sample in place of the dynamics."""
+
+    def __init__(self, node, mode: str, pipeline_periods: int = 1):
         self.node, self.mode = node, mode
-        self.k = 0
-        self.sent_at = 0
-        self.latencies, self.periods = [], []
-        self.answered = 0
-        self.deadlines = self.missed = 0
+        self.scheduler = StepScheduler(mode, PERIOD_NS, pipeline_periods)
         self.pub = node.create_publisher(JointState, "raw/joint_states", qos.STREAM)
         node.create_subscription(Float64MultiArray, "raw/command", self.on_command, qos.STREAM)
-        self.last_tick = 0
 
     def publish(self) -> None:
         msg = JointState()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(self.k * 1_000_000, 1_000_000_000)
+        stamp = self.scheduler.steps * PERIOD_NS
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
         msg.name = ["q11", "q21", "q12", "q22", "q13"]
         msg.position = [0.1] * 5
         msg.velocity = [0.0] * 5
         msg.effort = [0.0] * 5
-        self.sent_at = time.monotonic_ns()
+        self.scheduler.published(stamp, time.monotonic_ns())
         self.pub.publish(msg)
 
     def on_command(self, msg: Float64MultiArray) -> None:
-        if int(msg.data[2]) != self.k * 1_000_000:
-            return
-        self.latencies.append((time.monotonic_ns() - self.sent_at) * 1e-9)
-        self.answered = self.k
+        self.scheduler.answer((0.0, 0.0), int(msg.data[2]), time.monotonic_ns())
         if self.mode == "lockstep":
-            self.k += 1
+            self.advance_lockstep()
+
+    def advance_lockstep(self) -> None:
+        while self.scheduler.lockstep_periods(time.monotonic_ns()):
             self.publish()
 
     def tick(self) -> None:
-        now = time.monotonic_ns()
-        if self.last_tick:
-            self.periods.append((now - self.last_tick) * 1e-9)
-        self.last_tick = now
-        self.deadlines += 1
-        self.missed += self.answered != self.k
-        self.k += 1
-        self.publish()
+        if self.scheduler.realtime_tick(time.monotonic_ns()):
+            self.publish()
 
 
-def build(name: str, node, mode: str):
+def build(name: str, node, mode: str, pipeline_periods: int = 1):
     """Create the endpoints of one chain node on ``node``; returns the plant object for 'plant'."""
     if name == "plant":
-        return RawPlant(node, mode)
-    if name == "traj":
+        return RawPlant(node, mode, pipeline_periods)
+    if name == "traj":   # the desired motion one period ahead, as the cell's trajectory generator
         pub = node.create_publisher(Float64MultiArray, "raw/desired", qos.STREAM)
-        node.create_subscription(JointState, "raw/joint_states",
-                                 lambda m: pub.publish(Float64MultiArray(data=[0.0] * 11 + [float(_stamp(m))])),
-                                 qos.STREAM)
+        ahead = {"next": None}
+
+        def desired(m: JointState) -> None:
+            stamp = _stamp(m)
+            if stamp != ahead["next"]:          # the first sample, or one after a skip: not sent ahead
+                pub.publish(Float64MultiArray(data=[0.0] * 11 + [float(stamp)]))
+            ahead["next"] = stamp + PERIOD_NS
+            pub.publish(Float64MultiArray(data=[0.0] * 11 + [float(ahead["next"])]))
+        node.create_subscription(JointState, "raw/joint_states", desired, qos.STREAM)
         return None
     inputs = {"ctc": ("raw/joint_states", "raw/desired"), "vc": ("raw/joint_states", "raw/desired"),
               "supervisor": ("raw/joint_states", "raw/ctc", "raw/vc")}[name]
@@ -103,23 +107,27 @@ def build(name: str, node, mode: str):
 
 
 def drive(plant: RawPlant, executor, context, mode: str, seconds: float) -> dict:
-    """Start the plant, run for ``seconds`` of wall time, return figures."""
+    """Start the plant, run for ``seconds`` of wall time, return the scheduler's figures + steps/s."""
+    plant.publish()
     if mode == "lockstep":
-        plant.publish()
+        plant.advance_lockstep()
+        plant.node.create_timer(0.01, plant.advance_lockstep)      # an overdue answer, as the cell's plant
     else:
-        plant.node.create_timer(0.001, plant.tick)
+        plant.node.create_timer(PERIOD_NS * 1e-9, plant.tick)
     t0 = time.monotonic()
     spin_until(executor, context, lambda: time.monotonic() - t0 > seconds, timeout_s=0.01)
     wall = time.monotonic() - t0
-    lat = np.array(plant.latencies) if plant.latencies else np.array([np.nan])
-    per = np.array(plant.periods) if plant.periods else np.array([np.nan])
-    return {"steps_per_s": plant.k / wall, "latency_p50_s": float(np.percentile(lat, 50)),
-            "latency_p99_s": float(np.percentile(lat, 99)), "period_p50_s": float(np.percentile(per, 50)),
-            "period_p99_s": float(np.percentile(per, 99)), "period_max_s": float(np.max(per)),
-            "deadline_met_fraction": 1.0 - plant.missed / plant.deadlines if plant.deadlines else float("nan")}
+    return {"steps_per_s": plant.scheduler.steps / wall, **plant.scheduler.summary()}
 
 
-def run_chain(mode: str, seconds: float, processes: bool) -> dict:
+def run_chain(mode: str, seconds: float, processes: bool, priority: int = 0, pipeline_periods: int = 1) -> dict:
+    """The chain in this process (``processes`` False) or one process per node; ``priority``: SCHED_FIFO
+    priority of every chain process (0: normal), set before rclpy starts as the cell's nodes do."""
+    with scheduled(SchedulingRequest(priority), "raw chain"):
+        return _run_chain(mode, seconds, processes, priority, pipeline_periods)
+
+
+def _run_chain(mode: str, seconds: float, processes: bool, priority: int, pipeline_periods: int) -> dict:
     context = Context()
     rclpy.init(context=context, args=[])
     procs = []
@@ -128,7 +136,7 @@ def run_chain(mode: str, seconds: float, processes: bool) -> dict:
         if processes:
             import subprocess
             for name in NAMES[1:]:
-                procs.append(subprocess.Popen([sys.executable, __file__, name, mode, str(seconds + 10)]))
+                procs.append(subprocess.Popen([sys.executable, __file__, name, mode, str(seconds + 10), str(priority)]))
             names = ["plant"]
         else:
             names = list(NAMES)
@@ -136,7 +144,7 @@ def run_chain(mode: str, seconds: float, processes: bool) -> dict:
         for name in names:
             node = rclpy.create_node(f"raw_{name}", context=context, start_parameter_services=False)
             executor.add_node(node)
-            plant = build(name, node, mode) or plant
+            plant = build(name, node, mode, pipeline_periods) or plant
         deadline = time.monotonic() + 20
         while plant.pub.get_subscription_count() < 4 and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
@@ -152,6 +160,7 @@ def run_chain(mode: str, seconds: float, processes: bool) -> dict:
 
 if __name__ == "__main__":
     name, mode, seconds = sys.argv[1], sys.argv[2], float(sys.argv[3])
+    apply_scheduling(SchedulingRequest(int(sys.argv[4]) if len(sys.argv) > 4 else 0), f"raw_{name}")
     ctx = Context()
     rclpy.init(context=ctx, args=[])
     ex = make_executor("events", ctx)

@@ -1,6 +1,8 @@
 """The closed loop without ROS: plant, trajectory, supervisor and controllers in one process."""
 from __future__ import annotations
 
+import collections
+
 import numpy as np
 
 from fivebar_sim.plant import FiveBarPlant
@@ -20,8 +22,11 @@ def make_controller(scenario: Scenario) -> MultiController:
 
 
 def run_scenario(scenario: Scenario) -> RunRecord:
-    """Sample, control, hold for one period, repeat until the trajectory and the hold are done."""
+    """Sample, control, hold for one period, repeat until the trajectory and the hold are done.
+    With ``pipeline_periods`` d the period from sample k holds the command of sample k - d + 1 (zero
+    torque before the first), as in the cell (fivebar_sim.loop.StepScheduler)."""
     plant, controller, trajectory = make_plant(scenario), make_controller(scenario), scenario.trajectory()
+    pipeline = collections.deque([(0.0, 0.0)] * (scenario.pipeline_periods - 1))
     n = int(round((trajectory.end_time_s + scenario.hold_s) / scenario.control_period_s)) + 1
     rec = RunRecord(np.empty(n), np.empty((n, 5)), np.empty((n, 5)), np.empty((n, 2)), np.empty((n, 2)),
                     np.empty((n, 3)), np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2)), np.empty(n))
@@ -35,7 +40,8 @@ def run_scenario(scenario: Scenario) -> RunRecord:
         rec.imu_acceleration[k] = imu.linear_acceleration
         rec.desired_position[k], rec.desired_velocity[k] = desired.position, desired.velocity
         rec.desired_acceleration[k], rec.sigma[k] = desired.acceleration, out.sigma
-        plant.step(out.torque)
+        pipeline.append(out.torque)
+        plant.step(pipeline.popleft())
     return rec
 
 

@@ -1,14 +1,19 @@
-"""`plant` node: the emulated five-bar on topics (a thin shell over FiveBarPlant).
+"""`plant` node: the emulated five-bar on topics, a shell over FiveBarPlant and loop.StepScheduler.
 
 Publishes joint_states (JointState: q11, q21, q12, q22, q13; effort = applied torque), imu and, in
 lock-step, /clock; takes the torque command (Float64MultiArray, fivebar_msgs_py.layout.COMMAND_FIELDS).
+The stepping protocol (lock-step or real time, pipeline depth ``pipeline_periods``, which command
+counts) is the scheduler's; this node wires its timers and topics to it:
 
-* lockstep: sim time. The plant advances one period only when the command answering its last sample
-  has arrived (or, after ``lockstep_wait_s`` of wall time, as a missed period under the watchdog).
-* realtime: a wall-clock timer; each tick integrates the elapsed periods under the held command; a
-  command that did not answer the previous sample before the tick is a missed deadline.
-Watchdog: ``watchdog_periods`` periods without a valid command -> zero torque and an ERROR diagnostic;
-it clears when valid commands return. Invalid commands are refused, counted and logged, never applied.
+* lockstep: sim time. A period is integrated once its command has arrived (or after ``lockstep_wait_s``
+  of wall time, as a missed period under the watchdog, reported at once on diagnostics).
+* realtime: a wall-clock timer; each tick integrates the elapsed periods, each under the command due
+  then; a command that is not there at its tick is a missed deadline and the previous one is held.
+Only stamped commands answering a published sample are taken, and only while ``command_source`` is
+the one node publishing on ``command``; a second publisher is an ERROR and its commands are refused.
+Watchdog: ``watchdog_periods`` periods without a valid command -> zero torque and an ERROR diagnostic.
+The first sample waits until the graph has matched (and ``recorder_node`` subscribes to
+``recorded_topics``), then ``start_delay_s``. The plant is the clock source: ``use_sim_time`` is refused.
 """
 from __future__ import annotations
 
@@ -16,53 +21,72 @@ import time
 
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from fivebar_msgs_py import layout, qos, wire
-from fivebar_msgs_py.layout import array_stamp
+from fivebar_msgs_py import layout, qos, rules, wire
 from fivebar_msgs_py.convert import MessageError, command_fields, imu_msg, ns_to_time
-from fivebar_msgs_py.node_tools import (InputGuard, ParameterRefused, ParameterSpec, declare_parameters, run_nodes,
-                                        yaml_mapping_problem)
+from fivebar_msgs_py.layout import array_stamp
+from fivebar_msgs_py.node_tools import (REALTIME_PARAMETERS, InputGuard, ParameterRefused, ParameterSpec,
+                                        declare_parameters, run_nodes, yaml_mapping_problem)
+from fivebar_msgs_py.realtime import granted_scheduling
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray
 
 from .dynamics import BACKENDS
-from .loop import CommandWatchdog, LoopStatistics
+from .loop import MODES, PIPELINE_PERIODS, StepScheduler
 from .parameters import ParameterError, load_parameters
 from .plant import FiveBarPlant
 
+#: Topics the recorder of a cell records (and the plant waits for it to subscribe to).
+RECORDED_TOPICS = [t for t in layout.MESSAGE_TYPES if t != layout.GOAL]
 
 PARAMETERS = (
     ParameterSpec("mode", "lockstep", "lockstep (sim time, steps on each command) or realtime (wall clock)",
-                  choices=("lockstep", "realtime"), read_only=True),
-    ParameterSpec("control_period_s", 1e-3, "control period [s]; the torque is held during it",
-                  minimum=1e-5, maximum=0.1, read_only=True),
-    ParameterSpec("substeps", 2, "RK4 steps per control period", minimum=1, maximum=1000, read_only=True),
+                  choices=MODES, read_only=True),
+    ParameterSpec.from_rule(rules.CONTROL_PERIOD_S, 1e-3, read_only=True),
+    ParameterSpec.from_rule(rules.SUBSTEPS, 2, read_only=True),
     ParameterSpec("backend", "pinocchio", "closed-chain dynamics formulation", choices=tuple(BACKENDS),
                   read_only=True),
     ParameterSpec("parameter_file", "", "parameter YAML of the plant truth ('' = the nominal file)",
                   read_only=True),
     ParameterSpec("plant_overrides_yaml", "", "nested parameter overrides as YAML (e.g. sensor noise, seed)",
                   read_only=True, check=yaml_mapping_problem),
-    ParameterSpec("start_x_m", 0.0, "initial platform x [m] (at rest)", minimum=-1.0, maximum=1.0, read_only=True),
-    ParameterSpec("start_y_m", 0.15, "initial platform y [m] (at rest)", minimum=-1.0, maximum=1.0, read_only=True),
-    ParameterSpec("stop_time_s", 0.0, "stop stepping at this plant time [s] (0: run until shut down)",
-                  minimum=0.0, maximum=1e6),
+    ParameterSpec.from_rule(rules.COORDINATE_M, 0.0, "start_x_m", read_only=True),
+    ParameterSpec.from_rule(rules.COORDINATE_M, 0.15, "start_y_m", read_only=True),
+    ParameterSpec.from_rule(rules.STOP_TIME_S, 0.0),
+    ParameterSpec.from_rule(PIPELINE_PERIODS, 1, read_only=True),
     ParameterSpec("watchdog_periods", 20, "periods without a valid command before the torque is zeroed",
                   minimum=1, maximum=1_000_000),
     ParameterSpec("lockstep_wait_s", 0.5, "lock-step: wall time to wait for a command before the period "
                   "counts as missed [s]", minimum=1e-4, maximum=3600.0),
+    ParameterSpec("lockstep_poll_period_s", 0.01, "lock-step: how often an overdue command is checked [s]",
+                  minimum=1e-4, maximum=10.0, read_only=True),
+    ParameterSpec("max_catch_up_periods", 1000, "real time: most periods integrated in one tick after a stall",
+                  minimum=1, maximum=1_000_000, read_only=True),
     ParameterSpec("start_delay_s", 0.5, "settle time after the graph has matched, before the first sample [s]",
                   minimum=0.0, maximum=60.0),
+    ParameterSpec("start_poll_period_s", 0.01, "how often the graph is checked before the first sample [s]",
+                  minimum=1e-3, maximum=10.0, read_only=True),
     ParameterSpec("min_state_subscribers", 0, "joint_states subscribers to wait for before the first sample",
                   minimum=0, maximum=1000),
+    ParameterSpec("recorder_node", "", "name of the recorder to wait for before the first sample ('' = none)",
+                  read_only=True),
+    ParameterSpec("command_source", "supervisor", "the one node allowed to publish on `command`", read_only=True),
+    ParameterSpec("graph_check_period_s", 0.1, "how often the publishers of `command` are checked [s]",
+                  minimum=1e-3, maximum=60.0, read_only=True),
     ParameterSpec("diagnostics_period_s", 1.0, "period of the diagnostics message [s]", minimum=0.01, maximum=60.0),
+    *REALTIME_PARAMETERS,
 )
 
 
 class PlantNode(Node):
+    node_name = "plant"
+
     def __init__(self, **kwargs):
-        super().__init__("plant", **kwargs)
+        super().__init__(self.node_name, **kwargs)
+        if self.get_parameter("use_sim_time").value:
+            raise ParameterRefused("plant: parameter 'use_sim_time' refused: the plant is the cell's clock "
+                                   "(it publishes /clock in lock-step), it cannot follow one")
         p = declare_parameters(self, PARAMETERS, on_change=self._parameter_changed)
         self.mode = p["mode"]
         try:
@@ -74,22 +98,25 @@ class PlantNode(Node):
         except (ParameterError, ValueError) as exc:
             raise ParameterRefused(f"plant: {exc}") from None
         self.dt_ns = int(round(p["control_period_s"] * 1e9))
+        self.scheduler = StepScheduler(self.mode, self.dt_ns, p["pipeline_periods"],
+                                       watchdog_periods=p["watchdog_periods"],
+                                       lockstep_wait_ns=int(p["lockstep_wait_s"] * 1e9),
+                                       max_catch_up_periods=p["max_catch_up_periods"])
+        self.watchdog = self.scheduler.watchdog
+        self.scheduling = granted_scheduling(0).as_dict()   # what this process really runs with
+        self.scheduling["requested_priority"] = p["realtime_priority"]
         self.stop_time_s = p["stop_time_s"]
-        self.lockstep_wait_ns = int(p["lockstep_wait_s"] * 1e9)
         self.start_delay_ns = int(p["start_delay_s"] * 1e9)
         self.min_state_subscribers = p["min_state_subscribers"]
-        self.watchdog = CommandWatchdog(p["watchdog_periods"])
-        self.stats = LoopStatistics()
+        self.recorder_node = p["recorder_node"]
+        self.command_source = p["command_source"]
+        self.foreign_publishers: list[str] = []
         self.started = False
+        self.clock_started = False      # real time: the loop's wall clock runs
         self.finished = False
         self.finished_wall_ns = 0
-        self.stale_commands = 0
         self.sample_stamp_ns = 0        # array_stamp() of the last published sample
-        self.sample_wall_ns = 0         # wall time it was published
-        self.answered = True            # the command for the last sample has arrived
         self.origin_ns = 0              # stamp of step 0
-        self.wall_origin_ns = 0
-        self.last_tick_ns = 0
         self._matched_since = None
 
         self.pub_joints = self.create_publisher(JointState, layout.JOINT_STATES, qos.STREAM)
@@ -98,9 +125,14 @@ class PlantNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, layout.DIAGNOSTICS, qos.STREAM)
         self.inputs = InputGuard(self)
         self.inputs.subscribe(Float64MultiArray, layout.COMMAND, self._on_command, qos.STREAM)
-        self._start_timer = self.create_timer(0.01, self._try_start)
-        self._wait_timer = None
-        self._tick_timer = None
+        self._start_timer = self.create_timer(p["start_poll_period_s"], self._try_start)
+        self._lockstep_poll_period_s = p["lockstep_poll_period_s"]
+        self.create_timer(p["graph_check_period_s"], self._check_command_publishers)
+        # real time: the tick timer runs from the start (a timer added to a spinning EventsExecutor
+        # first fires tens of ms late, measured here), idle until the loop's clock starts
+        self._last_timer_ns = 0
+        if self.mode == "realtime":
+            self.create_timer(self.dt_ns * 1e-9, self._realtime_tick)
         self.create_timer(p["diagnostics_period_s"], self.publish_diagnostics)
 
     # ---- start-up ---------------------------------------------------------------------------
@@ -110,12 +142,23 @@ class PlantNode(Node):
         elif name == "stop_time_s":
             self.stop_time_s = float(value)
         elif name == "lockstep_wait_s":
-            self.lockstep_wait_ns = int(value * 1e9)
+            self.scheduler.lockstep_wait_ns = int(value * 1e9)
+
+    def _recorder_ready(self) -> bool:
+        """The recorder (if any) subscribes to every recorded topic, and the plant's own have matched it."""
+        if not self.recorder_node:
+            return True
+        for topic in RECORDED_TOPICS:
+            if topic == layout.CLOCK and self.pub_clock is None:
+                continue
+            if not any(i.node_name == self.recorder_node for i in self.get_subscriptions_info_by_topic(topic)):
+                return False
+        own = [self.pub_imu, self.pub_diag] + ([self.pub_clock] if self.pub_clock is not None else [])
+        return all(pub.get_subscription_count() > 0 for pub in own)
 
     def _try_start(self) -> None:
-        matched = (self.pub_joints.get_subscription_count() >= self.min_state_subscribers)
         now = time.monotonic_ns()
-        if not matched:
+        if self.pub_joints.get_subscription_count() < self.min_state_subscribers or not self._recorder_ready():
             self._matched_since = None
             return
         if self._matched_since is None:
@@ -124,14 +167,21 @@ class PlantNode(Node):
             return
         self._start_timer.cancel()
         self.started = True
-        self.wall_origin_ns = now
-        self.origin_ns = 0 if self.mode == "lockstep" else self.get_clock().now().nanoseconds
+        if self.stop_time_s == 0.0:
+            self.get_logger().info("stop_time_s = 0: no stop time, stepping until shut down")
+        # stamps are origin + k period; an origin exact in a float64 lets the stamp of any later sample be
+        # computed from an array stamp (the trajectory generator announces the next one)
+        self.origin_ns = 0 if self.mode == "lockstep" else array_stamp(self.get_clock().now().nanoseconds)
         self.publish_sample()
         if self.mode == "lockstep":
-            self._wait_timer = self.create_timer(min(self.lockstep_wait_ns * 1e-9 / 4, 0.05), self._lockstep_wait)
-        else:
-            self.last_tick_ns = now
-            self._tick_timer = self.create_timer(self.dt_ns * 1e-9, self._realtime_tick)
+            self._advance_lockstep()
+            self.create_timer(self._lockstep_poll_period_s, self._advance_lockstep)
+
+    def _start_clock(self, origin_ns: int) -> None:
+        """Real time: the loop's wall clock starts once sample 0 is answered (the graph's first-call costs
+        are behind it) or its wait expired, on the tick timer's grid."""
+        self.clock_started = True
+        self.scheduler.start_clock(origin_ns)
 
     # ---- samples ----------------------------------------------------------------------------
     def publish_sample(self) -> None:
@@ -139,102 +189,111 @@ class PlantNode(Node):
         stamp = self.origin_ns + self.plant.step_count * self.dt_ns
         if self.pub_clock is not None:
             self.pub_clock.publish(Clock(clock=ns_to_time(stamp)))
-        self.sample_stamp_ns, self.sample_wall_ns, self.answered = array_stamp(stamp), time.monotonic_ns(), False
+        self.sample_stamp_ns = array_stamp(stamp)
+        self.scheduler.published(self.sample_stamp_ns, time.monotonic_ns())
         self.pub_joints.publish(wire.encode_joint_state(stamp, joints.position, joints.velocity, joints.effort))
         p = self.params
         self.pub_imu.publish(imu_msg(stamp, imu.linear_acceleration, imu.angular_velocity,
                                      p.imu_accel_noise_std_mps2, p.imu_gyro_noise_std_rad_s))
         if self.stop_time_s > 0.0 and self.plant.time_s >= self.stop_time_s - 0.5 * self.plant.dt:
-            if not self.finished:
-                self.finished = True
-                self.finished_wall_ns = time.monotonic_ns()
-                self.publish_diagnostics()
+            self.finished = True
+            self.finished_wall_ns = time.monotonic_ns()
+            self.publish_diagnostics()
 
-    def advance(self, periods: int = 1) -> None:
-        """Integrate ``periods`` control periods under the watchdog's torque, then sample."""
-        for _ in range(periods):
-            was_fault = self.watchdog.fault
-            self.plant.step(self.watchdog.torque_for_period())
-            if self.watchdog.fault != was_fault:
-                if self.watchdog.fault:
-                    self.get_logger().error(f"watchdog: no valid command for {self.watchdog.timeout_periods} "
-                                            "periods, torque zeroed")
-                else:
-                    self.get_logger().info("watchdog: valid commands are back, fault cleared")
-                self.publish_diagnostics()
+    def _integrate(self, torques: list[tuple[float, float]]) -> None:
+        """Integrate one period per torque (the scheduler's choice), then publish the next sample."""
+        was_fault, was_missed = self.watchdog.fault, self.scheduler.stats.missed_deadlines
+        for tau in torques:
+            self.plant.step(tau)
+        if self.watchdog.fault != was_fault:
+            if self.watchdog.fault:
+                self.get_logger().error(f"watchdog: no valid command for {self.watchdog.timeout_periods} "
+                                        "periods, torque zeroed")
+            else:
+                self.get_logger().info("watchdog: valid commands are back, fault cleared")
+            self.publish_diagnostics()
+        elif self.mode == "lockstep" and self.scheduler.stats.missed_deadlines != was_missed:
+            self.publish_diagnostics()      # a lock-step wait expired: say so now, not after the watchdog
         self.publish_sample()
+
+    def _advance_lockstep(self) -> None:
+        while self.started and not self.finished:
+            torques = self.scheduler.lockstep_periods(time.monotonic_ns())
+            if not torques:
+                return
+            self._integrate(torques)
+
+    def _realtime_tick(self) -> None:
+        now = time.monotonic_ns()
+        if not self.clock_started:
+            self._last_timer_ns = now
+            if self.started and self.scheduler.first_answer_ready(now):
+                self._start_clock(now)
+        elif not self.finished:
+            torques = self.scheduler.realtime_tick(now)
+            if torques:
+                self._integrate(torques)
 
     # ---- commands ---------------------------------------------------------------------------
     def _on_command(self, data: bytes) -> None:
+        now = time.monotonic_ns()
         try:
             tau, stamp = command_fields(wire.decode_array(data))
         except MessageError as exc:
-            self.watchdog.rejected += 1
-            self.watchdog.last_rejection = str(exc)
-            self.get_logger().warning(f"command refused ({self.watchdog.rejected} so far): {exc}",
-                                      throttle_duration_sec=1.0)
-            return
+            self.watchdog.refuse(str(exc))
+            raise                           # counted and reported by the input guard as well
         if not self.started or self.finished:
             return
-        if stamp is not None and stamp != self.sample_stamp_ns:
-            # a command for another sample: ignored in lock-step; in real time an older one is late
-            # but still the newest torque there is, so it is held
-            self.stale_commands += 1
-            if self.mode == "lockstep" or stamp > self.sample_stamp_ns:
-                return
-        elif self.answered:
-            if self.mode == "lockstep":
-                return  # a second answer to the same sample
+        if self.foreign_publishers:
+            reason = self.scheduler.refuse_foreign(f"{self.foreign_publishers} also publish on `command`")
         else:
-            self.answered = True
-            self.stats.add_latency((time.monotonic_ns() - self.sample_wall_ns) * 1e-9)
-        if not self.watchdog.offer(tau):
-            self.get_logger().warning(f"command refused: {self.watchdog.last_rejection}", throttle_duration_sec=1.0)
-            return
-        if self.mode == "lockstep":
-            self.advance()
+            reason = self.scheduler.answer(tau, stamp, now)
+        if reason is not None:
+            self.get_logger().warning(f"command refused ({self.watchdog.rejected} so far): {reason}",
+                                      throttle_duration_sec=1.0)
+        elif self.mode == "lockstep":
+            self._advance_lockstep()
+        elif not self.clock_started:
+            now = time.monotonic_ns()
+            self._start_clock(self._last_timer_ns if now - self._last_timer_ns < self.dt_ns else now)
 
-    def _lockstep_wait(self) -> None:
-        if self.started and not self.finished and not self.answered and \
-                time.monotonic_ns() - self.sample_wall_ns > self.lockstep_wait_ns:
-            self.stats.deadline(False)
-            self.advance()
-
-    def _realtime_tick(self) -> None:
-        if self.finished:
-            return
-        now = time.monotonic_ns()
-        self.stats.add_period((now - self.last_tick_ns) * 1e-9)
-        self.last_tick_ns = now
-        due = (now - self.wall_origin_ns) // self.dt_ns - self.plant.step_count
-        if due < 1:
-            return
-        self.stats.deadline(self.answered)
-        self.advance(int(min(due, 1000)))
+    def _check_command_publishers(self) -> None:
+        """Any node but ``command_source`` publishing on `command` is a fault: no command is taken then."""
+        foreign = sorted({i.node_name for i in self.get_publishers_info_by_topic(layout.COMMAND)}
+                         - {self.command_source})
+        if foreign != self.foreign_publishers:
+            self.foreign_publishers = foreign
+            if foreign:
+                self.get_logger().error(f"nodes {foreign} publish on `command` besides {self.command_source!r}: "
+                                        "no command is applied while they do")
+            self.publish_diagnostics()
 
     # ---- diagnostics ------------------------------------------------------------------------
     def statistics(self) -> dict:
-        s = self.stats.summary()
-        w = self.watchdog
         end = self.finished_wall_ns or time.monotonic_ns()
+        wall = (end - self.scheduler.wall_origin_ns) * 1e-9 if self.started else 0.0
         return {"mode": self.mode, "steps": self.plant.step_count, "time_s": self.plant.time_s,
-                "stepping_wall_s": (end - self.wall_origin_ns) * 1e-9 if self.started else 0.0,
-                "finished": self.finished, "watchdog_fault": w.fault, "watchdog_faults": w.faults_total,
-                "watchdog_recoveries": w.recoveries, "rejected_commands": w.rejected,
-                "stale_commands": self.stale_commands, "saturated_steps": self.plant.saturated_steps, **{
-                    "deadlines": s["deadlines"], "missed_deadlines": s["missed_deadlines"],
-                    "deadline_met_fraction": s["deadline_met_fraction"],
-                    "period_p50_s": s["period_s"]["p50"], "period_p99_s": s["period_s"]["p99"],
-                    "period_max_s": s["period_s"]["max"], "latency_p50_s": s["latency_s"]["p50"],
-                    "latency_p99_s": s["latency_s"]["p99"], "latency_max_s": s["latency_s"]["max"]}}
+                "stepping_wall_s": wall, "finished": self.finished, **self.scheduler.summary(),
+                "foreign_command_publishers": ",".join(self.foreign_publishers),
+                "saturated_steps": self.plant.saturated_steps,
+                **{f"scheduling_{k}": v for k, v in self.scheduling.items()}}
 
     def publish_diagnostics(self) -> None:
+        if not self.context.ok():
+            return
         stats = self.statistics()
+        w = self.watchdog
         status = DiagnosticStatus(name="fivebar plant", hardware_id="fivebar")
-        if self.watchdog.fault:
+        if w.fault:
             status.level, status.message = DiagnosticStatus.ERROR, "watchdog: no valid command, torque zeroed"
-        elif self.watchdog.rejected:
-            status.level, status.message = DiagnosticStatus.WARN, f"{self.watchdog.rejected} commands refused"
+        elif self.foreign_publishers:
+            status.level, status.message = DiagnosticStatus.ERROR, \
+                f"foreign publishers on `command`: {self.foreign_publishers}; no command applied"
+        elif w.missed_periods:
+            status.level, status.message = DiagnosticStatus.WARN, \
+                f"no command for the last {w.missed_periods} periods (watchdog at {w.timeout_periods})"
+        elif w.rejected:
+            status.level, status.message = DiagnosticStatus.WARN, f"{w.rejected} commands refused"
         else:
             status.level, status.message = DiagnosticStatus.OK, "running" if not self.finished else "finished"
         status.values = [KeyValue(key=k, value=str(v)) for k, v in stats.items()]

@@ -91,8 +91,12 @@ class TrajectoryGeneratorNode(Node):
     def _publish_plan(self, stamp_ns: int) -> None:
         self.pub_path.publish(planned_path_msg(self.planner.waypoints, stamp_ns))
 
+    def period_index(self, stamp_ns: int) -> int:
+        """k of the plant's sample stamp origin + k period (exact although an array stamp is rounded)."""
+        return round((stamp_ns - self.origin_ns) / self.period_ns)
+
     def plan_time_s(self, stamp_ns: int) -> float:
-        return (stamp_ns - self.origin_ns) * 1e-9
+        return self.period_index(stamp_ns) * self.period_ns * 1e-9
 
     def _on_state(self, data: bytes) -> None:
         stamp, position, _, _ = wire.decode_joint_state(data)
@@ -104,9 +108,9 @@ class TrajectoryGeneratorNode(Node):
             self.pub_desired.publish(wire.encode_desired(self.planner.sample(self.plan_time_s(stamp)), stamp))
         # the plant's stamps are origin + k period, the origin exact in a float64 (array_stamp): the next
         # one as the controllers will decode it
-        k = round((stamp - self.origin_ns) / self.period_ns)
+        k = self.period_index(stamp)
         self.next_stamp_ns = array_stamp(self.origin_ns + (k + 1) * self.period_ns)
-        t_next = self.plan_time_s(self.next_stamp_ns)
+        t_next = (k + 1) * self.period_ns * 1e-9
         if self.stop_time_s == 0.0 or t_next < self.stop_time_s + 0.5 * self.period_ns * 1e-9:
             self.pub_desired.publish(wire.encode_desired(self.planner.sample(t_next), self.next_stamp_ns))
 

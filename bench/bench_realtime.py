@@ -1,0 +1,208 @@
+"""Load harness of the real-time cell (issue 8): the raw chain and the cell side by side, one process and
+one process per node, quiet and under a bounded background load, every row repeated.
+
+    .venv/bin/python bench/bench_realtime.py [--repeats 5] [--seconds 3] [--pipeline-periods 1 2]
+                                             [--rt-priority 40] [--load-processes 2] [--breakdown-only]
+
+Prints one table: per (layout, d, load), min/median/max over the repeats of the deadline-met fraction
+and of the state->command latency p50/p99 over every answer (late ones included), for the raw chain
+(bench/raw_chain.py: the cell plant's protocol with trivial callbacks) and the cell
+(`fivebar cell --mode realtime`), and the cell/raw ratios of the medians. Both run with the same
+scheduling (SCHED_FIFO ``--rt-priority``, ``RMW_FASTRTPS_PUBLICATION_MODE``). The background load is
+``--load-processes`` busy loops at normal priority, started before and stopped after each run (bounded
+by the run's length). Then the period breakdown: where the microseconds of one period go, per node and
+callback, in a one-process cell (lock-step and real time).
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import multiprocessing
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+os.environ.setdefault("ROS_DOMAIN_ID", "68")
+sys.path.insert(0, str(Path(__file__).parent))
+
+import raw_chain  # noqa: E402
+import yaml  # noqa: E402
+
+from fivebar_control.cell import run_cell  # noqa: E402
+
+LAYOUTS = (("one process", False), ("one process per node", True))
+
+
+def scenario_file(directory: Path, seconds: float) -> Path:
+    """The paper's A-B shuttle repeated to last about ``seconds`` of plant time."""
+    n = max(2, int(seconds / 0.4))
+    waypoints = [[0.0, 0.15] if i % 2 == 0 else [0.0, 0.035] for i in range(n + 1)]
+    path = directory / "bench.yaml"
+    path.write_text(yaml.safe_dump({"name": "bench", "waypoints": waypoints, "segment_duration_s": 0.4,
+                                    "controller": "multi", "hold_s": 0.1}))
+    return path
+
+
+def _busy(until: float) -> None:
+    while time.monotonic() < until:
+        pass
+
+
+@contextlib.contextmanager
+def background_load(processes: int, seconds: float):
+    """``processes`` busy loops at normal priority, each ending by itself after ``seconds`` at most."""
+    until = time.monotonic() + seconds
+    procs = [multiprocessing.Process(target=_busy, args=(until,), daemon=True) for _ in range(processes)]
+    for p in procs:
+        p.start()
+    try:
+        yield
+    finally:
+        for p in procs:
+            p.terminate()
+            p.join(5)
+
+
+def one_row(kind: str, processes: bool, d: int, args, spec: str, tmp: Path, n: int) -> dict:
+    if kind == "raw":
+        return raw_chain.run_chain("realtime", args.seconds, processes, args.rt_priority, d)
+    bag = tmp / f"rt-{processes}-{d}-{n}.mcap"
+    run = run_cell(spec, "realtime", processes=processes, bag=bag, rt_priority=args.rt_priority,
+                   pipeline_periods=d)
+    bag.unlink()
+    loop = run.summary["loop"]
+    loop["crossings"] = f"{run.summary['crossings_done']}/{run.summary['crossings_planned']}"
+    loop["success"] = run.summary["success"]
+    return loop
+
+
+def spread(values: list[float], scale: float = 1.0, fmt: str = "{:.3f}") -> str:
+    return "/".join(fmt.format(v * scale) for v in (min(values), statistics.median(values), max(values)))
+
+
+def harness(args) -> None:
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        spec = str(scenario_file(Path(tmp), args.seconds))
+        for where, processes in LAYOUTS:
+            for d in args.pipeline_periods:
+                for load in (0, args.load_processes):
+                    runs = {"raw": [], "cell": []}
+                    for n in range(args.repeats):
+                        for kind in ("raw", "cell"):
+                            length = args.seconds + (25.0 if processes else 10.0)
+                            with background_load(load, length) if load else contextlib.nullcontext():
+                                runs[kind].append(one_row(kind, processes, d, args, spec, Path(tmp), n))
+                    rows.append((where, d, f"load {load}" if load else "quiet", runs))
+                    print_row(*rows[-1], flush=True)
+    print()
+    print(f"repeats {args.repeats}, {args.seconds:g} s each, SCHED_FIFO {args.rt_priority}, "
+          f"RMW_FASTRTPS_PUBLICATION_MODE={os.environ.get('RMW_FASTRTPS_PUBLICATION_MODE', '(default)')}; "
+          "min/median/max")
+    print(HEADER)
+    for row in rows:
+        print_row(*row)
+
+
+HEADER = (f"{'layout':<21} {'d':>2} {'load':<7} | {'raw met':<17} {'cell met':<17} {'ratio':>5} | "
+          f"{'raw p50/p99 [us]':<17} {'cell p50/p99 [us]':<17} {'p99 ratio':>9} | cell crossings")
+
+
+def print_row(where, d, load, runs, flush=False) -> None:
+    raw, cell = runs["raw"], runs["cell"]
+    med = {k: {q: statistics.median(r[q] for r in runs[k]) for q in ("deadline_met_fraction", "latency_p50_s",
+                                                                      "latency_p99_s")} for k in runs}
+    ratio = med["cell"]["deadline_met_fraction"] / med["raw"]["deadline_met_fraction"]
+    p99_ratio = med["cell"]["latency_p99_s"] / med["raw"]["latency_p99_s"]
+    crossings = ",".join(sorted({f"{r['crossings']}{'' if r['success'] else ' FAIL'}" for r in cell}))
+    print(f"{where:<21} {d:>2} {load:<7} | "
+          f"{spread([r['deadline_met_fraction'] for r in raw]):<17} "
+          f"{spread([r['deadline_met_fraction'] for r in cell]):<17} {ratio:5.2f} | "
+          f"{med['raw']['latency_p50_s'] * 1e6:6.0f}/{med['raw']['latency_p99_s'] * 1e6:<8.0f}  "
+          f"{med['cell']['latency_p50_s'] * 1e6:6.0f}/{med['cell']['latency_p99_s'] * 1e6:<8.0f}  "
+          f"{p99_ratio:9.2f} | {crossings}", flush=flush)
+
+
+# ---- where the microseconds of one period go ------------------------------------------------------
+class CallbackClock:
+    """Wraps every subscription and timer callback created while active with a wall-clock timer,
+    keyed by (node, topic or 'timer')."""
+
+    def __init__(self):
+        self.total_ns: dict[tuple[str, str], int] = {}
+        self.calls: dict[tuple[str, str], int] = {}
+
+    def wrap(self, key, callback):
+        def timed(*a):
+            t0 = time.perf_counter_ns()
+            try:
+                return callback(*a)
+            finally:
+                self.total_ns[key] = self.total_ns.get(key, 0) + time.perf_counter_ns() - t0
+                self.calls[key] = self.calls.get(key, 0) + 1
+        return timed
+
+    @contextlib.contextmanager
+    def active(self):
+        from rclpy.node import Node
+        sub, timer = Node.create_subscription, Node.create_timer
+        clock = self
+
+        def create_subscription(node, msg_type, topic, callback, *a, **k):
+            return sub(node, msg_type, topic, clock.wrap((node.get_name(), topic), callback), *a, **k)
+
+        def create_timer(node, period, callback, *a, **k):
+            return timer(node, period, clock.wrap((node.get_name(), f"timer {period * 1e3:g} ms"), callback), *a, **k)
+        Node.create_subscription, Node.create_timer = create_subscription, create_timer
+        try:
+            yield self
+        finally:
+            Node.create_subscription, Node.create_timer = sub, timer
+
+
+def breakdown(args) -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        spec = str(scenario_file(Path(tmp), args.seconds))
+        for mode in ("lockstep", "realtime"):
+            clock = CallbackClock()
+            with clock.active():
+                run = run_cell(spec, mode, bag=Path(tmp) / f"{mode}.mcap", rt_priority=args.rt_priority)
+            loop = run.summary["loop"]
+            steps, wall = loop["steps"], loop["stepping_wall_s"]
+            print(f"\n{mode}, one process: {steps} periods in {wall:.3f} s = {wall / steps * 1e6:.0f} us per period; "
+                  f"latency p50 {loop['latency_p50_s'] * 1e6:.0f} us")
+            print(f"  {'node':<22} {'callback':<26} {'calls/period':>12} {'us/call':>8} {'us/period':>9}")
+            busy = 0.0
+            for (node, what), ns in sorted(clock.total_ns.items(), key=lambda kv: -kv[1]):
+                per_period = ns / steps / 1e3
+                busy += per_period
+                if per_period >= 0.5:
+                    print(f"  {node:<22} {what:<26} {clock.calls[(node, what)] / steps:12.2f} "
+                          f"{ns / clock.calls[(node, what)] / 1e3:8.1f} {per_period:9.1f}")
+            print(f"  {'all callbacks':<49} {'':>12} {'':>8} {busy:9.1f}")
+            print(f"  {'executor, transport, idle':<49} {'':>12} {'':>8} {wall / steps * 1e6 - busy:9.1f}")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--repeats", type=int, default=5, help="runs per row (>= 5 for the figures; 1 to smoke)")
+    ap.add_argument("--seconds", type=float, default=3.0, help="length of each run [s]")
+    ap.add_argument("--pipeline-periods", type=int, nargs="+", default=[1, 2], help="pipeline depths d to run")
+    ap.add_argument("--rt-priority", type=int, default=40, help="SCHED_FIFO priority of both chains (0: normal)")
+    ap.add_argument("--load-processes", type=int, default=2, help="busy loops of the background load")
+    ap.add_argument("--publication-mode", default="SYNCHRONOUS", help="RMW_FASTRTPS_PUBLICATION_MODE")
+    ap.add_argument("--breakdown-only", action="store_true", help="only the per-node period breakdown")
+    args = ap.parse_args()
+    os.environ["RMW_FASTRTPS_PUBLICATION_MODE"] = args.publication_mode
+    if not args.breakdown_only:
+        harness(args)
+    breakdown(args)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
