@@ -44,6 +44,8 @@ MODES = ("lockstep", "realtime")
 #: Nodes a --processes cell restarts when they die (the plant's watchdog holds the robot meanwhile);
 #: a new plant would restart the physics and a new recorder would refuse the existing bag.
 RESTARTABLE = ("trajectory_generator", "ctc_controller", "vc_controller", "supervisor")
+#: What happened to the run itself, in its summary: the signal that ended it early, node restarts.
+RUN_EVENTS = ("interrupted_by", "supervision")
 STATE_SUBSCRIBERS = 5  # trajectory_generator, ctc, vc, supervisor, recorder
 #: Wall time the plant waits after the graph has matched, before its first sample [s]: one process
 #: matches at once; separate processes need imports and discovery to settle (first message 0.4-0.6 s).
@@ -152,37 +154,37 @@ def _run_in_process(scenario: Scenario, params: dict[str, dict], mode: str, exec
     context = Context()
     rclpy.init(context=context, args=[])
     nodes = {}
-    try:
-        for name, (module, cls, _) in NODES.items():
-            overrides = [Parameter(k, value=v) for k, v in params[name].items()]
-            nodes[name] = _import(module, cls)(context=context, parameter_overrides=overrides)
-        ex = make_executor(executor, context)
-        for n in nodes.values():
-            ex.add_node(n)
-        plant, recorder = nodes["plant"], nodes["recorder"]
-        limit = timeout_s if timeout_s is not None else 60.0 + 100.0 * scenario.duration_s
-        t_end = time.monotonic() + limit
-        with StopRequest() as stop:
+    with StopRequest() as stop:     # from here on SIGINT/SIGTERM (any number) only end the stepping early
+        try:
+            for name, (module, cls, _) in NODES.items():
+                overrides = [Parameter(k, value=v) for k, v in params[name].items()]
+                nodes[name] = _import(module, cls)(context=context, parameter_overrides=overrides)
+            ex = make_executor(executor, context)
+            for n in nodes.values():
+                ex.add_node(n)
+            plant, recorder = nodes["plant"], nodes["recorder"]
+            limit = timeout_s if timeout_s is not None else 60.0 + 100.0 * scenario.duration_s
+            t_end = time.monotonic() + limit
             spin_until(ex, context, lambda: plant.finished or stop.requested or time.monotonic() > t_end,
                        timeout_s=0.01)
             if not plant.finished and not stop.requested:
                 raise TimeoutError(f"the cell did not finish the scenario within {limit:.0f} s "
                                    f"(plant at t = {plant.plant.time_s:.3f} s)")
-        # let the answer to the last sample and the last messages reach the recorder
-        counts = recorder.message_counts
-        t_drain = time.monotonic() + (0.3 if stop.requested else 2.0)
-        spin_until(ex, context, lambda: counts.get(layout.COMMAND, 0) >= counts.get(layout.JOINT_STATES, 0)
-                   or time.monotonic() > t_drain, timeout_s=0.01)
-        t_settle = time.monotonic() + 0.1
-        spin_until(ex, context, lambda: time.monotonic() > t_settle, timeout_s=0.01)
-        stats = plant.statistics()
-        recorder.close()
-        return {**stats, **({"interrupted_by": stop.describe()} if stop.requested else {})}, \
-            dict(recorder.message_counts)
-    finally:
-        for n in nodes.values():
-            n.destroy_node()
-        rclpy.try_shutdown(context=context)
+            # let the answer to the last sample and the last messages reach the recorder
+            counts = recorder.message_counts
+            t_drain = time.monotonic() + (0.3 if stop.requested else 2.0)
+            spin_until(ex, context, lambda: counts.get(layout.COMMAND, 0) >= counts.get(layout.JOINT_STATES, 0)
+                       or time.monotonic() > t_drain, timeout_s=0.01)
+            t_settle = time.monotonic() + 0.1
+            spin_until(ex, context, lambda: time.monotonic() > t_settle, timeout_s=0.01)
+            stats = plant.statistics()
+            recorder.close()
+            return {**stats, **({"interrupted_by": stop.describe()} if stop.requested else {})}, \
+                dict(recorder.message_counts)
+        finally:
+            for n in nodes.values():
+                n.destroy_node()
+            rclpy.try_shutdown(context=context)
 
 
 def run_processes(scenario: Scenario, params: dict[str, dict], timeout_s: float | None = None) -> tuple[dict, dict]:
@@ -202,40 +204,39 @@ def run_processes(scenario: Scenario, params: dict[str, dict], timeout_s: float 
     context = Context()
     rclpy.init(context=context, args=[])
     status: dict = {}
-    try:
-        procs.start()
-        node = rclpy.create_node("fivebar_cell_monitor", context=context)
+    with StopRequest() as stop:     # from here on SIGINT/SIGTERM (any number) end the run in order
+        try:
+            procs.start()
+            node = rclpy.create_node("fivebar_cell_monitor", context=context)
 
-        def on_diag(msg: DiagnosticArray) -> None:
-            for s in msg.status:
-                if s.name == "fivebar plant":
-                    status.update({kv.key: kv.value for kv in s.values})
-        node.create_subscription(DiagnosticArray, layout.DIAGNOSTICS, on_diag, qos.STREAM)
-        ex = make_executor("events", context)
-        ex.add_node(node)
-        limit = timeout_s if timeout_s is not None else 90.0 + 200.0 * scenario.duration_s
-        t_end = time.monotonic() + limit
+            def on_diag(msg: DiagnosticArray) -> None:
+                for s in msg.status:
+                    if s.name == "fivebar plant":
+                        status.update({kv.key: kv.value for kv in s.values})
+            node.create_subscription(DiagnosticArray, layout.DIAGNOSTICS, on_diag, qos.STREAM)
+            ex = make_executor("events", context)
+            ex.add_node(node)
+            limit = timeout_s if timeout_s is not None else 90.0 + 200.0 * scenario.duration_s
+            t_end = time.monotonic() + limit
 
-        def done() -> bool:
-            if stop.requested:
-                return True
-            procs.poll()
-            return status.get("finished") == "True" or time.monotonic() > t_end
-        with StopRequest() as stop:
+            def done() -> bool:
+                if stop.requested:
+                    return True
+                procs.poll()
+                return status.get("finished") == "True" or time.monotonic() > t_end
             spin_until(ex, context, done, timeout_s=0.05)
             if status.get("finished") != "True" and not stop.requested:
                 raise TimeoutError(f"the cell did not finish the scenario within {limit:.0f} s")
-        scheduling = {n: process_scheduling(pid) for n, pid in procs.pids().items()}
-        t_drain = time.monotonic() + (0.0 if stop.requested else 1.0)
-        spin_until(ex, context, lambda: time.monotonic() > t_drain, timeout_s=0.05)
-        node.destroy_node()
-        run = {"supervision": procs.report(), **({"interrupted_by": stop.describe()} if stop.requested else {})}
-        return {**{k: _diagnostic_value(v) for k, v in status.items()}, "scheduling": scheduling, **run}, {}
-    finally:
-        with StopRequest():                     # a second Ctrl-C does not cut the orderly stop short
+            scheduling = {n: process_scheduling(pid) for n, pid in procs.pids().items()}
+            t_drain = time.monotonic() + (0.0 if stop.requested else 1.0)
+            spin_until(ex, context, lambda: time.monotonic() > t_drain, timeout_s=0.05)
+            node.destroy_node()
+            run = {"supervision": procs.report(), **({"interrupted_by": stop.describe()} if stop.requested else {})}
+            return {**{k: _diagnostic_value(v) for k, v in status.items()}, "scheduling": scheduling, **run}, {}
+        finally:
             procs.stop()
-        rclpy.try_shutdown(context=context)
-        os.unlink(params_file)
+            rclpy.try_shutdown(context=context)
+            os.unlink(params_file)
 
 
 def realtime_parameters(scenario: Scenario, mode: str, rt_priority: int, pipeline_periods: int) -> dict[str, dict]:
@@ -322,5 +323,5 @@ def run_cell(scenario: str | Path | Scenario, mode: str = "lockstep", *, process
     record, info = read_run(bag_path)
     summary = {"scenario": scenario.name, "mode": mode,
                **summarize(record, scenario.plant_params, scenario.planned_crossings(), scenario.controller),
-               "loop": loop_summary(stats)}
+               "loop": loop_summary(stats), **{k: stats[k] for k in RUN_EVENTS if k in stats}}
     return CellRun(summary, bag_path, stats, counts or dict(info.get("counts", {})))

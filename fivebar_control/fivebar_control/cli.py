@@ -41,11 +41,13 @@ def cmd_sim(args) -> int:
 
 
 def cmd_cell(args) -> int:
+    from fivebar_msgs_py.node_tools import StopRequest
     from .cell import ros_environment, run_cell
     import os
     os.environ.update(ros_environment())
-    run = run_cell(scenario_from_args(args), args.mode, processes=args.processes, bag=args.bag,
-                   overwrite=args.overwrite, executor=args.executor, rt_priority=args.rt_priority, pipeline_periods=args.pipeline_periods)
+    with StopRequest():     # a signal ends the run early (run_cell says so), never the summary of it
+        run = run_cell(scenario_from_args(args), args.mode, processes=args.processes, bag=args.bag,
+                       overwrite=args.overwrite, executor=args.executor, rt_priority=args.rt_priority, pipeline_periods=args.pipeline_periods)
     print_summary(run.summary, args.json)
     if not args.json:
         print(f"bag: {run.bag_path}", file=sys.stderr)

@@ -26,6 +26,10 @@ _IGNORE_SIGNALS = "import signal; signal.signal(signal.SIGINT, signal.SIG_IGN); 
                   "signal.signal(signal.SIGTERM, signal.SIG_IGN); "
 
 
+#: Exit code of run_nodes for a refused parameter: a restart would be refused the same way.
+REFUSED_EXIT_CODE = 2
+
+
 class NodeFailure(RuntimeError):
     """A node process died and is not (or no longer) restarted."""
 
@@ -78,8 +82,10 @@ class ProcessSupervisor:
             if name in self._due or proc.poll() is None:
                 continue
             self.exits.append(NodeExit(name, now - self._t0, proc.returncode))
-            if name not in self.restartable or self.restarts[name] >= self.max_restarts:
+            if name not in self.restartable or self.restarts[name] >= self.max_restarts or \
+                    proc.returncode == REFUSED_EXIT_CODE:
                 why = "may not be restarted" if name not in self.restartable else \
+                    "refused its parameters" if proc.returncode == REFUSED_EXIT_CODE else \
                     f"was restarted {self.restarts[name]} times already"
                 raise NodeFailure(f"node {name} exited (code {proc.returncode}) and {why}")
             delay = self.backoff_s * 2 ** self.restarts[name]

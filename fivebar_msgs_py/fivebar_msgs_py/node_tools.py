@@ -220,12 +220,14 @@ class StopRequest:
     """While active, SIGINT and SIGTERM only record that a stop was asked for (any number of times):
     the spin loop ends at its next turn and the nodes are destroyed in the normal flow, so no
     KeyboardInterrupt can abort a callback inside the executor or a bag's finish. Restores the
-    previous handlers on exit. Only the main thread can own signal handlers; elsewhere it is inert."""
+    previous handlers on exit, or with ``then_ignore`` (a process's main that is about to exit) ignores
+    both signals from then on. Only the main thread can own signal handlers; elsewhere it is inert."""
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
-    def __init__(self):
+    def __init__(self, then_ignore: bool = False):
         self.signals: list[int] = []
+        self.then_ignore = then_ignore
         self._previous: dict[int, Any] = {}
 
     @property
@@ -243,7 +245,7 @@ class StopRequest:
 
     def __exit__(self, *exc) -> None:
         for s, handler in self._previous.items():
-            signal.signal(s, handler)
+            signal.signal(s, signal.SIG_IGN if self.then_ignore else handler)
         self._previous.clear()
 
     def describe(self) -> str:
@@ -279,7 +281,8 @@ def run_nodes(factories: Iterable[Callable[[], Node]], args: list[str] | None = 
               executor: str = "events", until: Callable[[list[Node]], bool] | None = None) -> int:
     """Console-script main: init, build the nodes, spin until SIGINT/SIGTERM (once or twice, to the
     process or its group) or ``until(nodes)``, destroy the nodes, shut down. Returns an exit code:
-    0 after a signal or ``until``, 2 for a refused parameter. The real-time scheduling
+    0 after a signal or ``until``, 2 for a refused parameter. It is the process's main: signals are
+    ignored after it, while the process exits. The real-time scheduling
     (:data:`REALTIME_PARAMETERS`, read from the command line) is set before rclpy creates a thread."""
     factories = list(factories)
     try:
@@ -287,7 +290,7 @@ def run_nodes(factories: Iterable[Callable[[], Node]], args: list[str] | None = 
     except SchedulingError as exc:
         print(exc, file=sys.stderr)
         return 2
-    with StopRequest() as stop:
+    with StopRequest(then_ignore=True) as stop:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
         context = rclpy.get_default_context()
         nodes = []
