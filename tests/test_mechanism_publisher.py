@@ -57,9 +57,12 @@ class Rig:
                          and self.peer.count_subscribers(layout.MECHANISM))
 
     def send(self, stamp_ns, position, sigma):
-        self.status.publish(convert.supervisor_msg(0.05, sigma, stamp_ns))
-        self.spin(lambda: self.node._status is not None, 1.0)
+        """One sample as the cell sends it: joint_states, then the supervisor's status for it."""
+        seen = self.node.samples
         self.js.publish(convert.joint_state_msg(stamp_ns, position, [0.0] * 5, [0.0] * 5))
+        assert self.spin(lambda: self.node.samples > seen, 2.0)
+        self.status.publish(convert.supervisor_msg(0.05, sigma, stamp_ns))
+        assert self.spin(lambda: self.node._sigma == sigma and self.node._pending is None, 2.0)
 
     def close(self):
         self.node.destroy_node()
@@ -114,14 +117,36 @@ def test_markers_draw_the_sample_in_the_base_frame(rig):
     assert np.median([abs(math.sin(joints(x, y)[4])) for x, y in far[::5]]) < 0.01
 
 
-def test_publishes_only_new_samples_and_hides_the_arrow_without_sigma(rig):
-    rig.wait_for_peers()
-    rig.send(1_000_000, joints(0.0, 0.15), 0.0)
-    assert rig.spin(lambda: rig.got)
-    rig.spin(lambda: False, 0.2)                         # 40 timer periods, no new sample
-    assert len(rig.got) == 1 == rig.node.published
-    assert by_ns(rig.got[0])["free_direction"].action == Marker.DELETE
+def test_one_frame_per_period_of_the_samples_stamps_with_their_own_sigma(rig):
+    rig.wait_for_peers()                                  # rate_hz 200: one frame per 5 ms of stamps
+    for k in range(23):                                   # samples every 1 ms, sigma = k / 100
+        rig.send(k * 1_000_000, joints(0.0, 0.15 - 0.001 * k), k / 100.0)
+    rig.spin(lambda: len(rig.got) >= 5, 2.0)
+    stamps = [convert.time_to_ns(m.markers[0].header.stamp) for m in rig.got]
+    assert stamps == [0, 5_000_000, 10_000_000, 15_000_000, 20_000_000] and rig.node.published == 5
+    for m, stamp in zip(rig.got, stamps):
+        k = stamp // 1_000_000
+        assert by_ns(m)["platform"].pose.position.y == pytest.approx(0.15 - 0.001 * k, abs=1e-12)
+        arrow = by_ns(m)["free_direction"]
+        if k == 0:
+            assert arrow.action == Marker.DELETE         # sigma = 0: no arrow
+        else:
+            a, b = arrow.points
+            assert math.hypot(b.x - a.x, b.y - a.y) == pytest.approx(
+                k / 100.0 * mech.FREE_DIRECTION_ARROW_LINKS * PARAMS.link_length_m)   # that sample's sigma
     assert by_ns(rig.got[0])["planned_path"].action == Marker.DELETE     # no plan yet
+
+
+def test_a_sample_without_status_is_drawn_with_the_latest_sigma(rig):
+    rig.wait_for_peers()
+    rig.send(0, joints(0.0, 0.1), 0.3)
+    rig.js.publish(convert.joint_state_msg(10_000_000, joints(0.0, 0.12), [0.0] * 5, [0.0] * 5))
+    assert rig.spin(lambda: rig.node.samples == 2)
+    rig.js.publish(convert.joint_state_msg(20_000_000, joints(0.0, 0.13), [0.0] * 5, [0.0] * 5))
+    assert rig.spin(lambda: len(rig.got) == 2)
+    a, b = by_ns(rig.got[1])["free_direction"].points
+    assert by_ns(rig.got[1])["platform"].pose.position.y == pytest.approx(0.12)
+    assert math.hypot(b.x - a.x, b.y - a.y) == pytest.approx(0.3 * mech.FREE_DIRECTION_ARROW_LINKS * PARAMS.link_length_m)
 
 
 def test_bad_samples_are_refused_and_the_node_goes_on(rig):
@@ -130,6 +155,8 @@ def test_bad_samples_are_refused_and_the_node_goes_on(rig):
     bad.name = ["a", "b", "c", "d", "e"]
     rig.js.publish(bad)
     assert rig.spin(lambda: rig.node.inputs.refused == 1)
+    rig.status.publish(convert.supervisor_msg(0.05, math.nan, 1_000_000))
+    assert rig.spin(lambda: rig.node.inputs.refused == 2)
     rig.spin(lambda: False, 0.05)
     assert not rig.got
     rig.send(2_000_000, joints(0.0, 0.1), 0.2)
@@ -139,3 +166,44 @@ def test_bad_samples_are_refused_and_the_node_goes_on(rig):
 def test_rate_parameter_is_checked(ctx):
     with pytest.raises(ParameterRefused, match="rate_hz"):
         MechanismPublisher(context=ctx, parameter_overrides=[Parameter("rate_hz", value=0.0)])
+
+
+def test_lockstep_cell_records_one_frame_per_period_of_sim_time(tmp_path):
+    """In the cell (lock-step, sim time): `mechanism` is recorded, rate_hz frames per simulated second,
+    each drawing the joint_states sample of its stamp with that sample's sigma."""
+    import yaml
+    from mcap_ros2.reader import read_ros2_messages
+    from fivebar_control.cell import run_cell
+    spec = tmp_path / "shuttle.yaml"
+    spec.write_text(yaml.safe_dump({"name": "shuttle", "waypoints": [[0.0, 0.15], [0.0, 0.035]],
+                                    "segment_duration_s": 0.4, "controller": "multi", "hold_s": 0.05}))
+    run = run_cell(str(spec), "lockstep", bag=tmp_path / "cell.mcap")
+    msgs: dict[str, dict] = {}
+    for m in read_ros2_messages(str(run.bag_path)):
+        topic = m.channel.topic.lstrip("/")
+        if topic == layout.MECHANISM:
+            msgs.setdefault(topic, {})[convert.time_to_ns(m.ros_msg.markers[0].header.stamp)] = m.ros_msg
+        elif topic == layout.JOINT_STATES:
+            msgs.setdefault(topic, {})[convert.time_to_ns(m.ros_msg.header.stamp)] = m.ros_msg
+        elif topic == layout.SUPERVISOR_STATUS:
+            msgs.setdefault(topic, {})[int(m.ros_msg.data[2])] = m.ros_msg
+    period_ns = round(1e9 / 50.0)                          # the default rate_hz
+    stamps = sorted(msgs[layout.JOINT_STATES])
+    assert sorted(msgs[layout.MECHANISM]) == [s for s in stamps if (s - stamps[0]) % period_ns == 0]
+    assert len(msgs[layout.MECHANISM]) == 1 + (stamps[-1] - stamps[0]) // period_ns
+    drew_arrow = 0
+    for stamp, frame in msgs[layout.MECHANISM].items():
+        q = msgs[layout.JOINT_STATES][stamp].position
+        x1, y1, x2, y2 = KIN.chain_tips(q[0], q[2], q[1], q[3])
+        p = by_ns(frame)["platform"].pose.position
+        assert (p.x, p.y) == pytest.approx((0.5 * (x1 + x2), 0.5 * (y1 + y2)), abs=1e-12)
+        sigma = msgs[layout.SUPERVISOR_STATUS][stamp].data[1]
+        arrow = by_ns(frame)["free_direction"]
+        if sigma > 0:
+            drew_arrow += 1
+            a, b = arrow.points
+            assert math.hypot(b.x - a.x, b.y - a.y) == pytest.approx(
+                sigma * mech.FREE_DIRECTION_ARROW_LINKS * PARAMS.link_length_m)
+        else:
+            assert arrow.action == Marker.DELETE
+    assert drew_arrow > 0                                  # the shuttle crosses the locus: sigma > 0 there

@@ -1,9 +1,11 @@
 """`mechanism_publisher` node: the five-bar as a visualization_msgs/MarkerArray on `mechanism`.
 
-Off the control path: it only listens (the latest ``state_topic`` sample, the latest supervisor/status,
-the latched planned_path; best-effort, depth 1, nothing decoded in the callbacks) and publishes on its
-own timer at ``rate_hz``, only when a new state sample arrived. Every message holds the whole drawing
-(:mod:`fivebar_control.mechanism`), so a bag player showing the last message shows everything:
+Off the control path: it only listens (``state_topic``, supervisor/status, the latched planned_path;
+best-effort, depth 1) and draws one state sample per 1/``rate_hz`` of the samples' own stamps (sim time
+in lock-step, so a lock-step bag holds rate_hz frames per simulated second), with the sigma of that same
+sample (supervisor/status with its stamp; the latest sigma if that never comes before the next sample).
+Every message holds the whole drawing (:mod:`fivebar_control.mechanism`), so a bag player showing the
+last message shows everything:
 
   ns links          LINE_LIST   the five links, coloured by assembly mode (the base link grey)
   ns joints         SPHERE_LIST A11, A21 (base colour) and the elbows A12, A22 (assembly-mode colour)
@@ -121,9 +123,12 @@ class MechanismPublisher(Node):
         values = declare_parameters(self, PARAMETERS, on_change=self._on_change)
         self.view = mech.MechanismView(node_model(self, values))
         self.state_topic = values["state_topic"]
+        self.period_ns = round(1e9 / values["rate_hz"])
+        self.samples = 0                       # state samples taken in, and frames published
         self.published = 0
-        self._state: bytes | None = None
-        self._status: bytes | None = None
+        self._pending: tuple | None = None     # (stamp, position) of the sample to draw next
+        self._last_ns: int | None = None       # stamp of the last sample taken for drawing
+        self._sigma = 0.0
         self._waypoints: list | None = None
         self._locus_key = None
         self._locus: list[tuple] = []
@@ -132,18 +137,35 @@ class MechanismPublisher(Node):
         self.inputs.subscribe(JointState, self.state_topic, self._on_state, LATEST)
         self.inputs.subscribe(Float64MultiArray, layout.SUPERVISOR_STATUS, self._on_status, LATEST)
         self.inputs.subscribe(PoseArray, layout.PLANNED_PATH, self._on_plan, qos.LATCHED)
-        self._timer = self.create_timer(1.0 / values["rate_hz"], self._tick)
 
     def _on_change(self, name: str, value) -> None:
         if name == "rate_hz":
-            self.destroy_timer(self._timer)
-            self._timer = self.create_timer(1.0 / float(value), self._tick)
+            self.period_ns = round(1e9 / float(value))
 
     def _on_state(self, data: bytes) -> None:
-        self._state = data
+        """Take one sample per 1/rate_hz of the samples' own time (sim time in lock-step: the bag holds
+        rate_hz frames per simulated second); it is drawn when its supervisor/status arrives, else with
+        the latest sigma when the next sample comes."""
+        stamp, position, _, _ = wire.decode_joint_state(data)
+        self.samples += 1
+        if self._pending is not None:
+            self._draw(self._sigma)
+        if self._last_ns is not None and 0 <= stamp - self._last_ns < self.period_ns:
+            return
+        self._last_ns = stamp
+        self._pending = (stamp, position)
 
     def _on_status(self, data: bytes) -> None:
-        self._status = data
+        values = wire.decode_array(data)
+        if len(values) != len(layout.SUPERVISOR_FIELDS):
+            raise MessageError(f"supervisor/status: {len(values)} values, expected {list(layout.SUPERVISOR_FIELDS)}")
+        sigma = values[layout.SUPERVISOR_FIELDS.index("sigma")]
+        if not math.isfinite(sigma):
+            raise MessageError(f"supervisor/status: sigma {sigma!r} is not finite")
+        self._sigma = sigma
+        stamp = values[layout.SUPERVISOR_FIELDS.index("state_stamp_ns")]
+        if self._pending is not None and layout.array_stamp(self._pending[0]) == stamp:
+            self._draw(sigma)
 
     def _on_plan(self, data: bytes) -> None:
         points = planned_path_waypoints(deserialize_message(data, PoseArray))
@@ -151,28 +173,9 @@ class MechanismPublisher(Node):
             raise MessageError(f"planned_path: non-finite waypoint in {points}")
         self._waypoints = points
 
-    def _sigma(self) -> float:
-        """sigma of the latest supervisor/status (layout.SUPERVISOR_FIELDS), 0 without one."""
-        if self._status is None:
-            return 0.0
-        try:
-            values = wire.decode_array(self._status)
-            sigma = float(values[layout.SUPERVISOR_FIELDS.index("sigma")])
-        except (MessageError, IndexError) as exc:
-            self.inputs.refuse(layout.SUPERVISOR_STATUS, exc)
-            self._status = None
-            return 0.0
-        return sigma if math.isfinite(sigma) else 0.0
-
-    def _tick(self) -> None:
-        data, self._state = self._state, None
-        if data is None:
-            return
-        try:
-            stamp, position, _, _ = wire.decode_joint_state(data)
-            frame = self.view.frame(position, self._sigma())
-        except (MessageError, ValueError) as exc:
-            return self.inputs.refuse(self.state_topic, exc)
+    def _draw(self, sigma: float) -> None:
+        (stamp, position), self._pending = self._pending, None
+        frame = self.view.frame(position, sigma)
         if frame.working_mode != self._locus_key:
             self._locus_key = frame.working_mode
             self._locus = locus_segments(self.view.locus(frame.working_mode))
