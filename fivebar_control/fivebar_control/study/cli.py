@@ -60,7 +60,7 @@ def cmd_sweep(args) -> int:
         if table is None:
             raise StudyError(f"--rerun: {out_dir} has no table yet")
         row = find_row(table, args.rerun)
-        again = rerun(study, row)
+        again = rerun(study_of_table(out_dir), row)      # the study that made the row, as stored with it
         print_summary(again, args.json)
         differ = [k for k, v in again.items() if k in row and row[k] != v and k != "wall_time_s"]
         print(f"run {args.rerun}: " + ("same outcome as its row" if not differ else
