@@ -23,6 +23,8 @@ WORST_RUNS = 10
 #: Above this many distinct values an input is binned on a map.
 MAX_CATEGORIES = 8
 MAP_BINS = 6
+#: Ratio of the largest to the smallest value beyond which a histogram uses log bins.
+LOG_SPAN = 100.0
 
 
 def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
@@ -104,7 +106,11 @@ def torque_distributions(table: pa.Table, limit_Nm: float, path: Path) -> None:
         values = _column(table, key)
         finite = np.isfinite(values)
         if finite.any():
-            bins = np.histogram_bin_edges(values[finite], bins=30)
+            lo, hi = values[finite].min(), values[finite].max()
+            wide = lo > 0.0 and hi / lo > LOG_SPAN       # a tail of blown-up runs: log bins show both
+            bins = np.geomspace(lo, hi, 31) if wide else np.histogram_bin_edges(values[finite], bins=30)
+            if wide:
+                ax.set_xscale("log")
             ax.hist([values[finite & success], values[finite & ~success]], bins=bins, stacked=True,
                     color=["tab:green", "tab:red"], label=["success", "failure"])
         if key == "max_abs_torque_Nm":
