@@ -1,21 +1,24 @@
-"""Speed of the ROS-free core: control cycle, plant step, raw Pinocchio call, paper scenario vs real time.
+"""Speed of the ROS-free core: control cycle, plant step, raw Pinocchio call, where a headless period's
+time goes, and the paper scenario vs real time with each dynamics backend.
 
-Run: .venv/bin/python bench/bench_core.py   (figures are medians over several repeats; nothing is asserted)
+Run: .venv/bin/python bench/bench_core.py   (figures are medians over several repeats; nothing is asserted;
+the machine's load moves them: compare rows of one run)
 """
 import os
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ.setdefault("ROS_DOMAIN_ID", "62")
 
+import dataclasses  # noqa: E402
 import statistics  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 import pinocchio as pin  # noqa: E402
 
-from fivebar_control.headless import make_controller, run_scenario  # noqa: E402
+from fivebar_control.headless import make_controller, make_plant, run_scenario, simulate  # noqa: E402
 from fivebar_control.scenario import load_scenario  # noqa: E402
-from fivebar_sim.dynamics import PinocchioFiveBar  # noqa: E402
+from fivebar_sim.dynamics import BACKENDS, DEFAULT_BACKEND, PinocchioFiveBar  # noqa: E402
 from fivebar_sim.plant import FiveBarPlant  # noqa: E402
 
 REPEATS = 5
@@ -73,15 +76,60 @@ def bench_constraint_dynamics(params, calls: int = 20000) -> float:
     return median_us(run, calls)
 
 
-def bench_paper_real_time(scenario, repeats: int = REPEATS) -> tuple[float, float]:
-    """(median wall time [s], simulated time / wall time) of the paper scenario, default settings."""
+def bench_paper_real_time(scenario, repeats: int = REPEATS) -> tuple[float, float, float]:
+    """(median wall time [s], median and best simulated time / wall time) of a headless paper run."""
     walls = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         run_scenario(scenario)
         walls.append(time.perf_counter() - t0)
     wall = statistics.median(walls)
-    return wall, scenario.duration_s / wall
+    return wall, scenario.duration_s / wall, scenario.duration_s / min(walls)
+
+
+def bench_period_parts(scenario, repeats: int = REPEATS) -> dict[str, float]:
+    """Median time per period [us] of each part of the headless loop (sensors, trajectory, controller,
+    recording a row, plant step), timed around each call of one run of the loop."""
+    parts = ("sensors (plant.measure)", "trajectory sample", "controller (compute)", "record row",
+             "plant step")
+    runs = []
+    for _ in range(repeats):
+        plant, controller, trajectory = make_plant(scenario), make_controller(scenario), scenario.trajectory()
+        n = int(round(scenario.duration_s / scenario.control_period_s)) + 1
+        rows = np.empty((n, 30))
+        spent = [0.0] * len(parts)
+        clock = time.perf_counter
+        for k in range(n):
+            t0 = clock()
+            joints, imu = plant.measure()
+            t1 = clock()
+            desired = trajectory.sample(joints.stamp_s)
+            t2 = clock()
+            out = controller.compute(joints.position, joints.velocity, desired)
+            t3 = clock()
+            row = rows[k]
+            row[0], row[1:6], row[6:11], row[11:13] = joints.stamp_s, joints.position, joints.velocity, joints.effort
+            row[13:15], row[15:18], row[18:20] = out.torque, imu.linear_acceleration, desired.position
+            row[20:22], row[22:24], row[24] = desired.velocity, desired.acceleration, out.sigma
+            t4 = clock()
+            plant.step(out.torque)
+            t5 = clock()
+            for i, dt in enumerate((t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4)):
+                spent[i] += dt
+        runs.append([v / n * 1e6 for v in spent])
+    return {name: statistics.median(r[i] for r in runs) for i, name in enumerate(parts)}
+
+
+def backend_agreement(scenario) -> str:
+    """How far the paper run's summary moves between the backends (the accuracy of the fast path)."""
+    summaries = {b: simulate(dataclasses.replace(scenario, backend=b))[1] for b in BACKENDS}
+    a, b = summaries["pinocchio"], summaries["kkt"]
+    same = [k for k in a if a[k] == b[k]]
+    moved = {k: (a[k], b[k]) for k in a if a[k] != b[k]}
+    text = f"{len(same)} of {len(a)} summary values identical"
+    for k, (u, v) in moved.items():
+        text += f"\n    {k}: pinocchio {u:.6g}, kkt {v:.6g}"
+    return text
 
 
 def main() -> None:
@@ -94,9 +142,16 @@ def main() -> None:
             us = bench_plant_step(params, backend, substeps)
             print(f"  plant step {backend:<9} substeps={substeps}           {us:8.1f} us")
     print(f"  raw pinocchio constraintDynamics call        {bench_constraint_dynamics(params):8.2f} us")
-    wall, factor = bench_paper_real_time(scenario)
-    print(f"  paper scenario ({scenario.duration_s:.2f} s simulated, period {scenario.control_period_s * 1e3:g} ms, "
-          f"substeps {scenario.substeps}, {scenario.backend}): {wall:.3f} s wall = {factor:.1f}x real time")
+    for backend in BACKENDS:
+        variant = dataclasses.replace(scenario, backend=backend)
+        wall, factor, best = bench_paper_real_time(variant)
+        tags = [t for t, on in (("dynamics default", backend == DEFAULT_BACKEND),
+                                ("paper scenario's", backend == scenario.backend)) if on]
+        print(f"  paper scenario ({scenario.duration_s:.2f} s simulated, period {scenario.control_period_s * 1e3:g} ms, "
+              f"substeps {scenario.substeps}, {backend}{' (' + ', '.join(tags) + ')' if tags else ''}): "
+              f"{wall:.3f} s wall = {factor:.1f}x real time (best {best:.1f}x)")
+        print("    per period: " + ", ".join(f"{name} {us:.1f} us" for name, us in bench_period_parts(variant).items()))
+    print(f"  paper scenario, kkt vs pinocchio: {backend_agreement(scenario)}")
 
 
 if __name__ == "__main__":

@@ -93,12 +93,14 @@ class ControlModel:
         self.ZZ1, self.ZZ2 = params.actuated_link_inertia_kgm2
         self.m = params.platform_mass_kg
         self.max_loop_gap_m = MAX_LOOP_GAP * params.link_length_m
+        self._from_chains, self._terms = self.kin.platform_from_chains, self.kin.constraint_terms
+        self._friction = params.friction_torque
 
     def state(self, position, velocity) -> PlatformState:
         """From encoder arrays in layout.JOINT_NAMES order (q11, q21, q12, q22, q13)."""
         q11, q21, q12, q22 = _readings(position, "position")
         qd11, qd21, qd12, qd22 = _readings(velocity, "velocity")
-        x, y, xd, yd, gap = self.kin.platform_from_chains(q11, q12, q21, q22, qd11, qd12, qd21, qd22)
+        x, y, xd, yd, gap = self._from_chains(q11, q12, q21, q22, qd11, qd12, qd21, qd22)
         if not gap <= self.max_loop_gap_m:
             raise ModelEvaluationError(
                 f"joint positions (q11, q21, q12, q22) = ({q11:.6g}, {q21:.6g}, {q12:.6g}, {q22:.6g}) rad are "
@@ -111,9 +113,8 @@ class ControlModel:
 
     def terms(self, s: PlatformState) -> ModelTerms:
         """A, B, bias (eq. 1, :meth:`FiveBarKinematics.constraint_terms`) and friction f (eq. 37)."""
-        a11, a12, a21, a22, b1, b2, c1, c2 = self.kin.constraint_terms(s.x, s.y, s.q11, s.q21, s.xd, s.yd,
-                                                                       s.qd11, s.qd21)
-        f1, f2 = self.params.friction_torque(s.qd11, s.qd21)
+        a11, a12, a21, a22, b1, b2, c1, c2 = self._terms(s.x, s.y, s.q11, s.q21, s.xd, s.yd, s.qd11, s.qd21)
+        f1, f2 = self._friction(s.qd11, s.qd21)
         if b1 == 0.0 or b2 == 0.0:
             raise ModelEvaluationError(f"Type 1 singularity: B = diag({b1!r}, {b2!r}) is singular at "
                                        f"q11={s.q11:.6g}, q21={s.q21:.6g} rad")

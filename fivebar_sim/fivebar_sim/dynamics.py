@@ -4,14 +4,15 @@ Model (eqs. 37-38 with the sign of eqs. 2-3, see docs/paper-notes.md):
     ZZ qdd = tau - f(qd) + B^T lambda,     m xdd = A^T lambda,     A xd + B qd = 0.
 Kinetic energy T = 1/2 (ZZ1 qd11^2 + ZZ2 qd21^2 + m |xd|^2); the plane is horizontal (no potential).
 
-Two independent formulations of the same mechanism:
-* :class:`PinocchioFiveBar` -- the plant's default: two serial RZ chains (q11, q12) and (q21, q22), the
+Two independent formulations of the same mechanism (the plant's default is :data:`DEFAULT_BACKEND`):
+* :class:`PinocchioFiveBar` -- two serial RZ chains (q11, q12) and (q21, q22), the
   platform mass split m/2 at each distal tip, closed by a Pinocchio ``RigidConstraintModel`` and solved
   by ``constraintDynamics`` (proximal KKT; mu > 0 because the z row of a 3D point constraint is empty
   in a planar mechanism).
 * :class:`RedundantKKTFiveBar` -- a hand KKT system in (q11, q21, x, y) with constant diagonal mass and
   the two loop constraints of eq. 1, solved in plain floats by its 2x2 Schur complement; several times
-  faster than the Pinocchio call through Python, and held against Pinocchio by the tests.
+  faster than the Pinocchio call through Python (bench/bench_core.py), held against Pinocchio by the tests
+  (accelerations to 1e-12 relative, integrated trajectories through a crossing to 1e-7 rad).
 
 In both, the loop-closure Jacobian keeps full rank at a Type 2 singularity (only its block A does not),
 so the constrained accelerations stay bounded there. Drift is controlled by projecting positions and
@@ -250,8 +251,9 @@ def _sparse_multipliers(r1x, r1y, r2x, r2y, b1, b2, p0, p1) -> tuple[float, floa
 
 
 BACKENDS = {PinocchioFiveBar.name: PinocchioFiveBar, RedundantKKTFiveBar.name: RedundantKKTFiveBar}
-#: The plant's formulation when a scenario names none.
-DEFAULT_BACKEND = PinocchioFiveBar.name
+#: The plant's formulation when none is named: the closed-form KKT (same physics as Pinocchio, see the
+#: module docstring; about twice the headless speed).
+DEFAULT_BACKEND = RedundantKKTFiveBar.name
 
 
 def make_dynamics(params: FiveBarParameters, backend: str = DEFAULT_BACKEND) -> FiveBarDynamicsBase:
@@ -265,13 +267,14 @@ def rk4_step(dyn: FiveBarDynamicsBase, y, tau: tuple[float, float], h: float) ->
     """One classical Runge-Kutta step of the constrained dynamics, torque held constant (ZOH)."""
     q0, q1, q2, q3, v0, v1, v2, v3 = y
     hh = 0.5 * h
-    a = dyn.acceleration(y, tau)
+    acceleration = dyn.acceleration
+    a = acceleration(y, tau)
     k2v = (v0 + hh * a[0], v1 + hh * a[1], v2 + hh * a[2], v3 + hh * a[3])
-    b = dyn.acceleration((q0 + hh * v0, q1 + hh * v1, q2 + hh * v2, q3 + hh * v3, *k2v), tau)
+    b = acceleration((q0 + hh * v0, q1 + hh * v1, q2 + hh * v2, q3 + hh * v3, *k2v), tau)
     k3v = (v0 + hh * b[0], v1 + hh * b[1], v2 + hh * b[2], v3 + hh * b[3])
-    c = dyn.acceleration((q0 + hh * k2v[0], q1 + hh * k2v[1], q2 + hh * k2v[2], q3 + hh * k2v[3], *k3v), tau)
+    c = acceleration((q0 + hh * k2v[0], q1 + hh * k2v[1], q2 + hh * k2v[2], q3 + hh * k2v[3], *k3v), tau)
     k4v = (v0 + h * c[0], v1 + h * c[1], v2 + h * c[2], v3 + h * c[3])
-    d = dyn.acceleration((q0 + h * k3v[0], q1 + h * k3v[1], q2 + h * k3v[2], q3 + h * k3v[3], *k4v), tau)
+    d = acceleration((q0 + h * k3v[0], q1 + h * k3v[1], q2 + h * k3v[2], q3 + h * k3v[3], *k4v), tau)
     s = h / 6.0
     return (q0 + s * (v0 + 2.0 * (k2v[0] + k3v[0]) + k4v[0]), q1 + s * (v1 + 2.0 * (k2v[1] + k3v[1]) + k4v[1]),
             q2 + s * (v2 + 2.0 * (k2v[2] + k3v[2]) + k4v[2]), q3 + s * (v3 + 2.0 * (k2v[3] + k3v[3]) + k4v[3]),

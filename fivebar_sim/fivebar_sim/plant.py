@@ -183,7 +183,8 @@ class FiveBarPlant:
             velocity = self._encoder_difference(position)
         else:
             velocity = self._quantise(vel, p.velocity_resolution_rad_s, p.joint_velocity_noise_std_rad_s)
-        joints = JointMeasurement(self.time_s, np.array(position), np.array(velocity), np.array(self.applied))
+        stamp_s = self.step_count * self.dt
+        joints = JointMeasurement(stamp_s, np.array(position), np.array(velocity), np.array(self.applied))
         # IMU at A13 on chain 1's distal link: frame rotated by theta1 = q11 + q12 about z
         theta, omega = pos[0] + pos[2], vel[0] + vel[2]
         c, s = math.cos(theta), math.sin(theta)
@@ -196,4 +197,4 @@ class FiveBarPlant:
         if p.imu_gyro_noise_std_rad_s > 0.0:
             n = self.sensor_noise.draw(p.imu_gyro_noise_std_rad_s, 3)
             gx, gy, gz = gx + n[0], gy + n[1], gz + n[2]
-        return joints, ImuMeasurement(self.time_s, np.array((ax, ay, az)), np.array((gx, gy, gz)))
+        return joints, ImuMeasurement(stamp_s, np.array((ax, ay, az)), np.array((gx, gy, gz)))
