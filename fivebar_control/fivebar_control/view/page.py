@@ -150,14 +150,21 @@ def render_html(data: dict) -> str:
             .replace("@DATA@", payload))
 
 
-def write_view(bag: str | os.PathLike, out: str | os.PathLike, max_frames: int = DEFAULT_MAX_FRAMES) -> dict:
-    """Read ``bag`` (:func:`..bag.reader.read_run`), write the page to ``out``; returns the page's data."""
-    record, info = read_run(bag)
+def write_page(record: RunRecord, info: RunInfo, out: str | os.PathLike,
+               max_frames: int = DEFAULT_MAX_FRAMES) -> dict:
+    """The page of a bag already read (e.g. by `fivebar analyze`) written to ``out``; returns its data
+    (:func:`decimation_note` says how it was decimated)."""
     data = view_data(record, info, max_frames)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(render_html(data), encoding="utf-8")
     return data
+
+
+def write_view(bag: str | os.PathLike, out: str | os.PathLike, max_frames: int = DEFAULT_MAX_FRAMES) -> dict:
+    """Read ``bag`` (:func:`..bag.reader.read_run`) and write its page to ``out``; returns the page's data."""
+    record, info = read_run(bag)
+    return write_page(record, info, out, max_frames)
 
 
 _TEMPLATE = r"""<!DOCTYPE html>
