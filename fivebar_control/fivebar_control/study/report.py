@@ -77,7 +77,7 @@ def success_map(table: pa.Table, x_key: str, y_key: str, path: Path) -> None:
             ok[y, x] += s
     with np.errstate(invalid="ignore"):
         frac = ok / total
-    fig, ax = plt.subplots(figsize=(1.1 * len(xl) + 2.5, 0.7 * len(yl) + 2.0))
+    fig, ax = plt.subplots(figsize=(max(1.1 * len(xl) + 3.5, 7.0), 0.7 * len(yl) + 2.2))
     im = ax.imshow(frac, origin="lower", cmap="RdYlGn", vmin=0.0, vmax=1.0, aspect="auto")
     for (y, x), n in np.ndenumerate(total):
         if n:
@@ -86,7 +86,7 @@ def success_map(table: pa.Table, x_key: str, y_key: str, path: Path) -> None:
     ax.set_yticks(range(len(yl)), yl, fontsize=8)
     ax.set_xlabel(x_key)
     ax.set_ylabel(y_key)
-    ax.set_title(f"success fraction over {x_key} x {y_key}")
+    ax.set_title("success fraction (successes/runs per cell)", fontsize=10)
     fig.colorbar(im, ax=ax, label="success fraction")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
