@@ -15,7 +15,7 @@ from typing import Sequence
 
 import numpy as np
 
-from fivebar_sim.kinematics import FiveBarKinematics, UnreachableError, assembly_mode, type1_measure
+from fivebar_sim.kinematics import FiveBarKinematics, UnreachableError, type1_measure
 from fivebar_sim.parameters import FiveBarParameters
 
 #: The paper's waypoints [m] (§VI-D) and its sequence A-B-A-B-A-C-D-A-F-E-A (Fig. 5).
@@ -25,8 +25,11 @@ PAPER_SEQUENCE = "ABABACDAFEA"
 
 #: A segment closer than this to a Type 1 singularity (min |sin q_i2|) is refused.
 TYPE1_MARGIN = 0.05
-#: Path samples per segment used for validation and crossing counting.
+#: Most path samples per segment used for validation and crossing counting.
 PATH_SAMPLES = 400
+#: Path sample spacing [m] below PATH_SAMPLES per segment (segments of the paper's size get 400; short
+#: ones of a long plan get a few, so 10,000 waypoints validate in a fraction of a second).
+PATH_RESOLUTION_M = 0.25e-3
 
 
 class TrajectoryError(ValueError):
@@ -75,14 +78,30 @@ class QuinticSegment:
                              (x0, y0), self.tangent, index)
 
 
-def path_assembly_modes(kin: FiveBarKinematics, start, end, samples: int = PATH_SAMPLES) -> np.ndarray:
-    """Assembly mode (sign of sin q13) of the working-mode configuration along a straight path."""
-    modes = np.empty(samples + 1, dtype=int)
-    for k, s in enumerate(np.linspace(0.0, 1.0, samples + 1)):
-        x, y = (1 - s) * start[0] + s * end[0], (1 - s) * start[1] + s * end[1]
-        q11, q21 = kin.inverse_kinematics(x, y)
-        modes[k] = assembly_mode(kin.passive_angles(q11, q21, x, y)[2])
-    return modes
+def path_sample_counts(starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    """Intervals per straight path starts[k] -> ends[k] ((n, 2) arrays [m]): one per PATH_RESOLUTION_M,
+    at least 1 and at most PATH_SAMPLES."""
+    lengths = np.hypot(ends[:, 0] - starts[:, 0], ends[:, 1] - starts[:, 1])
+    return np.clip(np.ceil(lengths / PATH_RESOLUTION_M), 1, PATH_SAMPLES).astype(int)
+
+
+def path_samples(starts: np.ndarray, ends: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Points along every straight path starts[k] -> ends[k], both ends included (path_sample_counts
+    intervals each), flat: (x [m], y [m], index k of the path of each point)."""
+    counts = path_sample_counts(starts, ends) + 1
+    path = np.repeat(np.arange(len(starts)), counts)
+    first = np.repeat(np.cumsum(counts) - counts, counts)
+    s = (np.arange(len(path)) - first) / (counts[path] - 1)
+    return ((1 - s) * starts[path, 0] + s * ends[path, 0], (1 - s) * starts[path, 1] + s * ends[path, 1], path)
+
+
+def path_assembly_modes(kin: FiveBarKinematics, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Assembly mode (sign of sin q13, as fivebar_sim.kinematics.assembly_mode) of the working-mode
+    configuration at arrays of points [m]: +1 / -1."""
+    q11, q21, _ = kin.inverse_kinematics_samples(x, y)
+    e1x, e1y, e2x, e2y = kin.elbows(q11, q21)
+    # q13 = theta2 - theta1, the angle between the distal links (FiveBarKinematics.passive_angles)
+    return np.where(np.sin(np.arctan2(y - e2y, x - e2x) - np.arctan2(y - e1y, x - e1x)) > 0.0, 1, -1)
 
 
 class QuinticTrajectory:
@@ -104,8 +123,8 @@ class QuinticTrajectory:
                 raise TrajectoryError(f"segment_duration_s[{i}]: must be a positive number of seconds, got {d!r}")
         self.segments: list[QuinticSegment] = []
         t = float(start_time_s)
+        self._validate_segments(pts)
         for i in range(n):
-            self._validate_segment(i, pts[i], pts[i + 1])
             self.segments.append(QuinticSegment(tuple(pts[i].tolist()), tuple(pts[i + 1].tolist()), t, durations[i]))
             t += durations[i]
         self.waypoints = pts
@@ -119,7 +138,11 @@ class QuinticTrajectory:
             raise TrajectoryError(f"waypoints: each must be [x, y] in metres ({exc})") from exc
         if len(pts) < 2:
             raise TrajectoryError("waypoints: need at least two points (the first is the start)")
-        for i, p in enumerate(pts):
+        array = np.array(pts)
+        finite = np.all(np.isfinite(array), axis=1)
+        _, _, reachable, type1 = self._working_mode(array[:, 0], array[:, 1])
+        for i in np.flatnonzero(~finite | ~reachable | ~(type1 >= TYPE1_MARGIN)):   # the scalar check names it
+            p = pts[i]
             if not np.all(np.isfinite(p)):
                 raise TrajectoryError(f"waypoint {i} {p.tolist()}: non-finite coordinate")
             try:
@@ -131,11 +154,30 @@ class QuinticTrajectory:
                 raise TrajectoryError(f"waypoint {i} {p.tolist()} is at a Type 1 singularity of the working mode")
         return pts
 
+    def _working_mode(self, x: np.ndarray, y: np.ndarray) -> tuple:
+        """(q11, q21, reachable, Type 1 measure min |sin q_i2|) of the working mode at arrays of points."""
+        q11, q21, reachable = self.kin.inverse_kinematics_samples(x, y)
+        b1, b2 = self.kin.constraint_terms(x, y, q11, q21)[4:6]
+        with np.errstate(invalid="ignore"):
+            return q11, q21, reachable, np.minimum(np.abs(b1), np.abs(b2)) / self.kin.l ** 2
+
+    def _validate_segments(self, pts: list[np.ndarray]) -> None:
+        """Every segment at once with arrays; a segment flagged there is checked (and named) by
+        :meth:`_validate_segment`."""
+        array = np.array(pts)
+        starts, ends = array[:-1], array[1:]
+        x, y, path = path_samples(starts, ends)
+        _, _, reachable, type1 = self._working_mode(x, y)
+        bad = np.zeros(len(starts), dtype=bool)
+        bad[path[~reachable | ~(type1 >= TYPE1_MARGIN)]] = True
+        for i in np.flatnonzero(bad | np.all(np.isclose(starts, ends), axis=1)):
+            self._validate_segment(i, pts[i], pts[i + 1])
+
     def _validate_segment(self, i: int, p0: np.ndarray, p1: np.ndarray) -> None:
         name = f"segment {i} ({p0.tolist()} -> {p1.tolist()})"
         if np.allclose(p0, p1):
             raise TrajectoryError(f"{name}: start and end coincide")
-        for s in np.linspace(0.0, 1.0, PATH_SAMPLES + 1):
+        for s in np.linspace(0.0, 1.0, path_sample_counts(p0[None, :], p1[None, :])[0] + 1):
             x, y = (1 - s) * p0 + s * p1
             try:
                 q11, q21 = self.kin.inverse_kinematics(x, y)
@@ -156,4 +198,6 @@ class QuinticTrajectory:
 
     def planned_crossings(self) -> int:
         """Number of Type 2 crossings along the planned straight paths (assembly-mode changes)."""
-        return sum(int(np.count_nonzero(np.diff(path_assembly_modes(self.kin, s.start, s.end)))) for s in self.segments)
+        x, y, path = path_samples(np.array([s.start for s in self.segments]), np.array([s.end for s in self.segments]))
+        changes = np.diff(path_assembly_modes(self.kin, x, y)) != 0
+        return int(np.count_nonzero(changes & (path[1:] == path[:-1])))

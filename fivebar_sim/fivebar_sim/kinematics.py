@@ -79,6 +79,19 @@ class FiveBarKinematics:
             out.append(math.atan2(dy, dx) + branch * math.acos(dist / (2.0 * self.l)))
         return out[0], out[1]
 
+    def inverse_kinematics_samples(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`inverse_kinematics` of the configured working mode for arrays of points [m]:
+        (q11, q21, reachable); the angles are NaN where a leg does not reach."""
+        angles, reachable = [], np.ones(np.shape(x), dtype=bool)
+        for (bx, by), branch in zip(self.base, self.branches):
+            dx, dy = x - bx, y - by
+            dist = np.hypot(dx, dy)
+            ok = (dist > 0.0) & (dist < 2.0 * self.l)
+            reachable &= ok
+            with np.errstate(invalid="ignore"):
+                angles.append(np.where(ok, np.arctan2(dy, dx) + branch * np.arccos(dist / (2.0 * self.l)), np.nan))
+        return angles[0], angles[1], reachable
+
     def forward_kinematics(self, q11: float, q21: float, assembly_mode: int) -> tuple[float, float]:
         """Platform (x, y) [m] from the actuated angles in an assembly mode (+1: sin q13 > 0)."""
         e1x, e1y, e2x, e2y = self.elbows(q11, q21)
