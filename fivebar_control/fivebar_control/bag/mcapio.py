@@ -457,12 +457,14 @@ class McapScanner:
                 if len(top) >= TOPLEVEL_BATCH_BYTES:
                     batch = self._note(self._walk(bytes(top), top_start))
                     top = bytearray()
-                    yield batch
+                    if len(batch):
+                        yield batch
             else:
                 if top:
                     batch = self._note(self._walk(bytes(top), top_start))
                     top = bytearray()
-                    yield batch
+                    if len(batch):
+                        yield batch
                 if op == OP_CHUNK:
                     r.chunks += 1
                     batch = self._chunk(body, pos)
@@ -475,7 +477,9 @@ class McapScanner:
             pos += 9 + ln
             r.end_of_data = pos
         if top:
-            yield self._note(self._walk(bytes(top), top_start))
+            batch = self._note(self._walk(bytes(top), top_start))
+            if len(batch):
+                yield batch
 
     def _chunk(self, body: bytes, offset: int) -> Batch | None:
         """The messages of a complete chunk, or None (damage reported) if it cannot be trusted."""
