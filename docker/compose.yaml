@@ -26,12 +26,22 @@ x-cell: &cell
   init: true
   stop_signal: SIGINT
   stop_grace_period: 10s
+  # Real time (FIVEBAR_MODE=realtime): each node sets SCHED_FIFO for itself before rclpy starts, at its
+  # `realtime_priority` from the parameter file (plant 40, controllers and supervisor 39, trajectory
+  # generator 38, recorder normal; fivebar_control.cell.realtime_parameters); these grant it. A node
+  # that is refused runs on with one warning.
+  cap_add: [SYS_NICE]
+  ulimits:
+    rtprio: 49          # fivebar_msgs_py.realtime.MAX_PRIORITY
+    memlock: -1         # for realtime_lock_memory (mlockall)
   environment:
     ROS_DOMAIN_ID: ${ROS_DOMAIN_ID:-65}
     ROS_AUTOMATIC_DISCOVERY_RANGE: LOCALHOST
     # Fast DDS transports on loopback and shared memory only (the source tree is in the image)
     FASTRTPS_DEFAULT_PROFILES_FILE: /opt/fivebar_ws/src/fivebar_msgs_py/fivebar_msgs_py/dds/loopback.xml
     PYTHONUNBUFFERED: "1"
+    # publish from the calling thread: one hop less of thread hand-over on the control path
+    RMW_FASTRTPS_PUBLICATION_MODE: SYNCHRONOUS
 
 services:
   plant:

@@ -77,10 +77,15 @@ class CellRun:
     message_counts: dict
 
 
-def node_parameters(scenario: Scenario, mode: str, bag_path: Path, processes: bool) -> dict[str, dict]:
+def node_parameters(scenario: Scenario, mode: str, bag_path: Path, processes: bool,
+                    rt_priority: int = DEFAULT_RT_PRIORITY, pipeline_periods: int | None = None) -> dict[str, dict]:
     """Parameters of every node for one run (ROS parameter names and values): the scenario's
-    (node_parameters.scenario_parameters) and the run's (mode, start-up, the recorder's bag)."""
+    (node_parameters.scenario_parameters) and the run's (mode, start-up, the recorder's bag, the
+    real-time ones of :func:`realtime_parameters`; ``pipeline_periods`` None: the scenario's)."""
     params = scenario_parameters(scenario)
+    d = scenario.pipeline_periods if pipeline_periods is None else PIPELINE_PERIODS.check(pipeline_periods)
+    for name, extra in realtime_parameters(scenario, mode, rt_priority, d).items():
+        params[name] = {**params.get(name, {}), **extra}
     params["plant"].update(mode=mode, min_state_subscribers=STATE_SUBSCRIBERS,
                            start_delay_s=START_DELAY_S["processes" if processes else "one process"])
     metadata = yaml.safe_dump({"scenario": dict(scenario.source), "scenario_name": scenario.name, "mode": mode,
@@ -88,15 +93,19 @@ def node_parameters(scenario: Scenario, mode: str, bag_path: Path, processes: bo
                                "parameters": scenario.plant_params.to_mapping(),
                                "model_parameters": scenario.model_params.to_mapping()})
     model = {k: v for k, v in params["supervisor"].items() if k.startswith(("model.", "model_error."))}
-    params["mechanism_publisher"] = model
-    params["recorder"] = {"path": str(bag_path), "metadata_yaml": metadata}
+    params["mechanism_publisher"] = {**params["mechanism_publisher"], **model}
+    params["recorder"] = {**params["recorder"], "path": str(bag_path), "metadata_yaml": metadata}
     return params
 
 
 def write_parameter_file(params: dict[str, dict], path: Path) -> None:
     """A ROS 2 parameter file (``--params-file``) with one section per node."""
-    # one dict per node: a shared dict would be dumped as a YAML alias, which rcl refuses
-    path.write_text(yaml.safe_dump({name: {"ros__parameters": dict(values)} for name, values in params.items()}))
+    # rcl refuses YAML aliases, which PyYAML writes for any object (dict, list) shared between nodes
+    class NoAliases(yaml.SafeDumper):
+        def ignore_aliases(self, data):
+            return True
+    path.write_text(yaml.dump({name: {"ros__parameters": dict(values)} for name, values in params.items()},
+                              Dumper=NoAliases))
 
 
 def _import(module: str, name: str):
@@ -310,10 +319,7 @@ def run_cell(scenario: str | Path | Scenario, mode: str = "lockstep", *, process
     if controller:
         scenario = scenario.with_controller(controller)
     bag_path = prepare_bag_path(bag if bag else default_bag_path(scenario, mode), overwrite or not bag)
-    params = node_parameters(scenario, mode, bag_path, processes)
-    d = scenario.pipeline_periods if pipeline_periods is None else PIPELINE_PERIODS.check(pipeline_periods)
-    for name, extra in realtime_parameters(scenario, mode, rt_priority, d).items():
-        params[name] = {**params[name], **extra}
+    params = node_parameters(scenario, mode, bag_path, processes, rt_priority, pipeline_periods)
     if processes:
         stats, counts = run_processes(scenario, params, timeout_s)
     else:
