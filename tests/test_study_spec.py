@@ -1,4 +1,5 @@
 """Study files (fivebar_control.study.spec): distributions, grids, key paths, per-run inputs."""
+import json
 import math
 from importlib import resources
 
@@ -108,3 +109,26 @@ def test_the_shipped_robustness_study_loads():
     assert {"epsilon", "model_error.mass_scale", "pipeline_periods"} <= keys
     assert all(math.isfinite(v) for k, v in s.inputs(0).items() if k not in ("waypoints",))
     s.build(s.inputs(0))    # every sampled key exists in the scenario
+
+
+def test_a_refused_run_is_a_row_with_its_cause_and_the_table_keeps_every_column():
+    from fivebar_control.study.runner import rerun, rows_table, run_one
+    s = study(runs=2, sample={"epsilon": {"dist": "grid", "values": [0.1, 0.6]}})   # 0.6: not < 0.5
+    ok, bad = run_one(s, 0), run_one(s, 1)
+    assert bad["failure"] == "refused" and "epsilon" in bad["error"] and not bad["success"]
+    assert ok["failure"] == "" and "max_abs_torque_Nm" in ok
+    table = rows_table([bad, ok], s)                 # the refused row first: no summary keys in it
+    assert set(ok) <= set(table.column_names)
+    assert table.column("max_abs_torque_Nm").to_pylist() == [None, ok["max_abs_torque_Nm"]]
+    assert rerun(s, bad)["error"] == bad["error"]
+
+
+def test_inputs_that_cannot_all_be_drawn_are_kept_and_redrawn_on_rerun():
+    from fivebar_control.study.runner import rerun, run_one
+    s = study(sample={"epsilon": {"dist": "uniform", "low": 0.05, "high": 0.1}},
+              random_path={"waypoints": 2, "region": {"x": [0.5, 0.6], "y": [0.5, 0.6]}})   # out of reach
+    row = run_one(s, 3)
+    assert row["failure"] == "refused" and "random_path.region" in row["error"]
+    inputs = json.loads(row["inputs"])
+    assert "epsilon" in inputs and "waypoints" not in inputs and not s.complete(inputs)
+    assert rerun(s, row)["error"] == row["error"]

@@ -23,7 +23,7 @@ import pyarrow.parquet as pq
 
 from ..metrics import FINAL_ERROR_LIMIT_M
 from ..scenario import ScenarioError
-from .spec import Study, StudyError, study_from_mapping
+from .spec import InputsError, Study, StudyError, study_from_mapping
 
 #: Failure causes, in the order that decides a run's primary cause.
 CAUSES = ("refused", "non-finite", "saturation", "missed crossing", "extra crossing", "unconverged", "error")
@@ -50,6 +50,10 @@ def summary_causes(summary: dict) -> list[str]:
     return causes
 
 
+def refused(message: str) -> dict:
+    return {"success": False, "failure": "refused", "failure_causes": "refused", "error": message}
+
+
 def simulate_inputs(study: Study, inputs: dict) -> dict:
     """Build and run one scenario from its inputs; the row's outcome part (never raises)."""
     from ..headless import simulate
@@ -59,7 +63,7 @@ def simulate_inputs(study: Study, inputs: dict) -> dict:
     try:
         scenario = study.build(inputs)
     except (ScenarioError, ValueError) as exc:
-        return {"success": False, "failure": "refused", "failure_causes": "refused", "error": str(exc)}
+        return refused(str(exc))
     try:
         _, summary = simulate(scenario)
     except (NoFiniteCommandError, CommandError, FloatingPointError) as exc:
@@ -86,9 +90,8 @@ def run_one(study: Study, run: int) -> dict:
     t0 = time.perf_counter()
     try:
         inputs = study.inputs(run)
-    except ValueError as exc:   # a random path that cannot be drawn, a truncated normal out of tries
-        inputs, outcome = {}, {"success": False, "failure": "refused", "failure_causes": "refused",
-                               "error": str(exc)}
+    except InputsError as exc:
+        inputs, outcome = exc.inputs, refused(str(exc))
     else:
         outcome = simulate_inputs(study, inputs)
     return {"run": run, "inputs": json.dumps(inputs), **input_columns(inputs), **outcome,
@@ -103,7 +106,9 @@ def _write_atomic(table: pa.Table, path: Path) -> None:
 
 
 def rows_table(rows: list[dict], study: Study) -> pa.Table:
-    table = pa.Table.from_pylist(rows)
+    """Rows as a table with every column any row has (a refused run has no summary keys)."""
+    names = list(dict.fromkeys(k for row in rows for k in row))
+    table = pa.Table.from_pylist([{k: row.get(k) for k in names} for row in rows])
     return table.replace_schema_metadata({b"fivebar_study": json.dumps(study.source).encode()})
 
 
@@ -289,9 +294,15 @@ def find_row(table: pa.Table, run: int) -> dict:
 
 
 def rerun(study: Study, row: dict) -> dict:
-    """Run a row again from its stored inputs: the same outcome, summary keys and all."""
-    outcome = simulate_inputs(study, json.loads(row["inputs"]))
-    return {"run": row["run"], **outcome}
+    """Run a row again from its stored inputs: the same outcome, summary keys and all. A row whose
+    inputs could not all be drawn is drawn again from the study's seed and its index."""
+    inputs = json.loads(row["inputs"])
+    if not study.complete(inputs):
+        try:
+            inputs = study.inputs(row["run"])
+        except InputsError as exc:
+            return {"run": row["run"], **refused(str(exc))}
+    return {"run": row["run"], **simulate_inputs(study, inputs)}
 
 
 def table_summary_lines(outcome: SweepOutcome, study: Study) -> Iterable[str]:

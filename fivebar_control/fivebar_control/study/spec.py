@@ -43,6 +43,14 @@ class StudyError(ValueError):
     """A study file that cannot be run; the message names the key."""
 
 
+class InputsError(StudyError):
+    """A run whose inputs cannot all be drawn; ``inputs`` holds those drawn before the failure."""
+
+    def __init__(self, message: str, inputs: dict):
+        super().__init__(message)
+        self.inputs = inputs
+
+
 def _number(value, key: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
         raise StudyError(f"{key}: expected a finite number, got {value!r}")
@@ -187,14 +195,21 @@ class Study:
             point = next(itertools.islice(itertools.product(*(d.args["values"] for d in self.grid)),
                                           run % self.grid_size, None))
             out.update({d.key: plain(v) for d, v in zip(self.grid, point)})
-        for d in self.sampled:
-            out[d.key] = d.sample(rng)
-        if "seed" not in out:
-            out["seed"] = int(rng.integers(2 ** 31))
-        if self.random_path is not None:
-            epsilon = out.get("epsilon", self.fixed.get("epsilon", self.base.get("epsilon", ControlGains().epsilon)))
-            out["waypoints"] = self.random_path.generate(rng, self.base_scenario().plant_params, epsilon)
+        try:
+            for d in self.sampled:
+                out[d.key] = d.sample(rng)
+            if "seed" not in out:
+                out["seed"] = int(rng.integers(2 ** 31))
+            if self.random_path is not None:
+                epsilon = out.get("epsilon", self.fixed.get("epsilon", self.base.get("epsilon", ControlGains().epsilon)))
+                out["waypoints"] = self.random_path.generate(rng, self.base_scenario().plant_params, epsilon)
+        except ValueError as exc:     # a truncated normal out of tries, a random path that cannot be drawn
+            raise InputsError(f"run {run}: {exc}", out) from None
         return out
+
+    def complete(self, inputs: Mapping[str, Any]) -> bool:
+        """Whether ``inputs`` hold every varying input (not the partial inputs of an InputsError)."""
+        return set(self.input_keys) <= set(inputs)
 
     def scenario_mapping(self, inputs: Mapping[str, Any]) -> dict[str, Any]:
         """The run's scenario: the base, the fixed overrides, then the run's inputs."""
