@@ -135,12 +135,13 @@ def prepare_bag_path(path: str | Path, overwrite: bool = False) -> Path:
             raise BagPathError(f"bag {str(path)!r}: exists; pass --overwrite to replace it")
         if not path.is_file():
             raise BagPathError(f"bag {str(path)!r}: exists and is not a regular file; not replaced")
+    existing = next(p for p in path.parents if p.exists())
+    if not existing.is_dir():
+        raise BagPathError(f"bag {str(path)!r}: {str(existing)!r} is not a directory")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise BagPathError(f"bag {str(path)!r}: cannot create its folder ({exc.strerror})") from None
-    if not path.parent.is_dir():
-        raise BagPathError(f"bag {str(path)!r}: {str(path.parent)!r} is not a directory")
     if not os.access(path.parent, os.W_OK | os.X_OK):
         raise BagPathError(f"bag {str(path)!r}: its folder {str(path.parent)!r} is not writable")
     if path.exists():

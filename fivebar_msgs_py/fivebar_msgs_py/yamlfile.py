@@ -64,6 +64,10 @@ def parse_yaml(text: str, what: str) -> Any:
     """The YAML document ``text`` (StrictLoader); YamlInputError names ``what``."""
     try:
         return yaml.load(text, Loader=StrictLoader)
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
+        raise YamlInputError(f"{what}: not valid YAML: {exc.problem or exc.context}{where}") from None
     except yaml.YAMLError as exc:
         raise YamlInputError(f"{what}: not valid YAML: {exc}") from None
     except RecursionError:
