@@ -5,6 +5,7 @@ STUDY may also be an existing table (its directory or results.parquet): then not
 """
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -12,14 +13,25 @@ from pathlib import Path
 DEFAULT_ROOT = Path("sweeps")
 
 
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return value
+
+
 def add_command(sub) -> None:
     p = sub.add_parser("sweep", help="run a robustness study (many headless runs on Dask) into a Parquet table")
     p.add_argument("study", help="study YAML, or an existing study table (directory or results.parquet)")
-    p.add_argument("--runs", type=int, metavar="N",
+    p.add_argument("--runs", type=positive_int, metavar="N",
                    help="run the study's first N runs only (the same rows as in the full study, which resumes them)")
     p.add_argument("--out", help="table directory (default sweeps/<study name>/); a re-run resumes it")
     p.add_argument("--scheduler", help="address of a running Dask scheduler (default: a LocalCluster here)")
-    p.add_argument("--workers", type=int, help="LocalCluster worker processes (default: one per core)")
+    p.add_argument("--workers", type=positive_int, help="LocalCluster worker processes (default: one per core)")
     p.add_argument("--report", metavar="DIR", help="write report.md and its figures into DIR")
     p.add_argument("--map", action="append", default=[], metavar="X,Y",
                    help="success map over two inputs (repeatable; default: the study's report.maps)")

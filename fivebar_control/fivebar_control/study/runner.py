@@ -253,12 +253,12 @@ def run_sweep(study: Study, out_dir: str | Path, *, client=None, scheduler: str 
     skipped = study.runs - len(todo)
     t0 = time.perf_counter()
     interrupted, ran, failed = False, 0, 0
-    writer, own, cluster, futures = _PartWriter(study, out_dir), client is None, None, []
-    bar = tqdm(total=study.runs, initial=skipped, unit="run", desc=study.name, disable=not (progress and todo),
-               smoothing=0.05)
+    writer, own, cluster, futures, bar = _PartWriter(study, out_dir), client is None, None, [], None
     try:
         if todo:
             check_first_run(study)
+            bar = tqdm(total=study.runs, initial=skipped, unit="run", desc=study.name, disable=not progress,
+                       smoothing=0.05)
             if own:
                 client, cluster = start_client(scheduler, workers)
             futures = client.map(run_one, [study] * len(todo), todo, pure=False)
@@ -274,7 +274,8 @@ def run_sweep(study: Study, out_dir: str | Path, *, client=None, scheduler: str 
     except KeyboardInterrupt:
         interrupted = True
     finally:
-        bar.close()
+        if bar is not None:
+            bar.close()
         writer.flush()
         if futures:
             client.cancel(futures)
