@@ -50,6 +50,16 @@ STATE_SUBSCRIBERS = 5  # trajectory_generator, ctc, vc, supervisor, recorder
 #: Wall time the plant waits after the graph has matched, before its first sample [s]: one process
 #: matches at once; separate processes need imports and discovery to settle (first message 0.4-0.6 s).
 START_DELAY_S = {"one process": 0.2, "processes": 1.0}
+#: Wall-clock allowances of the runner [s]; none changes a result (lock-step is paced by the commands,
+#: real time by the plant's timer). A run must end within base + per sim second x the scenario's duration
+#: (generous: a loaded 2-core machine runs a lock-step cell at ~1/10 of real time); after the end the
+#: runner waits up to `drain` for the answer to the last sample (`drain_after_signal` when a signal
+#: ended the run), then `settle` for the last messages to reach the recorder.
+TIMEOUT_BASE_S = {"one process": 60.0, "processes": 90.0}
+TIMEOUT_PER_SIM_S = {"one process": 100.0, "processes": 200.0}
+DRAIN_S = {"one process": 2.0, "processes": 1.0}
+DRAIN_AFTER_SIGNAL_S = {"one process": 0.3, "processes": 0.0}
+SETTLE_S = 0.1
 #: Characters a scenario name keeps in the default bag file name (others become '_').
 BAG_NAME_CHARACTERS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_.")
 #: SCHED_FIFO priority of a real-time cell's nodes (ros2_control's convention): --rt-priority P (default
@@ -113,6 +123,12 @@ def _import(module: str, name: str):
     return getattr(mod, name)
 
 
+def run_timeout_s(scenario: Scenario, arrangement: str) -> float:
+    """Wall time a run of ``scenario`` may take before the runner gives up [s] (``arrangement``: 'one process'
+    or 'processes')."""
+    return TIMEOUT_BASE_S[arrangement] + TIMEOUT_PER_SIM_S[arrangement] * scenario.duration_s
+
+
 def default_bag_path(scenario: Scenario, mode: str) -> Path:
     """bags/<name>-<controller>-<mode>.mcap; the name keeps BAG_NAME_CHARACTERS only (no '/' and no
     leading '.'), so no scenario name moves the bag out of bags/."""
@@ -173,7 +189,7 @@ def _run_in_process(scenario: Scenario, params: dict[str, dict], mode: str, exec
             for n in nodes.values():
                 ex.add_node(n)
             plant, recorder = nodes["plant"], nodes["recorder"]
-            limit = timeout_s if timeout_s is not None else 60.0 + 100.0 * scenario.duration_s
+            limit = timeout_s if timeout_s is not None else run_timeout_s(scenario, "one process")
             t_end = time.monotonic() + limit
             spin_until(ex, context, lambda: plant.finished or stop.requested or time.monotonic() > t_end,
                        timeout_s=0.01)
@@ -182,10 +198,10 @@ def _run_in_process(scenario: Scenario, params: dict[str, dict], mode: str, exec
                                    f"(plant at t = {plant.plant.time_s:.3f} s)")
             # let the answer to the last sample and the last messages reach the recorder
             counts = recorder.message_counts
-            t_drain = time.monotonic() + (0.3 if stop.requested else 2.0)
+            t_drain = time.monotonic() + (DRAIN_AFTER_SIGNAL_S if stop.requested else DRAIN_S)["one process"]
             spin_until(ex, context, lambda: counts.get(layout.COMMAND, 0) >= counts.get(layout.JOINT_STATES, 0)
                        or time.monotonic() > t_drain, timeout_s=0.01)
-            t_settle = time.monotonic() + 0.1
+            t_settle = time.monotonic() + SETTLE_S
             spin_until(ex, context, lambda: time.monotonic() > t_settle, timeout_s=0.01)
             stats = plant.statistics()
             recorder.close()
@@ -226,7 +242,7 @@ def run_processes(scenario: Scenario, params: dict[str, dict], timeout_s: float 
             node.create_subscription(DiagnosticArray, layout.DIAGNOSTICS, on_diag, qos.STREAM)
             ex = make_executor("events", context)
             ex.add_node(node)
-            limit = timeout_s if timeout_s is not None else 90.0 + 200.0 * scenario.duration_s
+            limit = timeout_s if timeout_s is not None else run_timeout_s(scenario, "processes")
             t_end = time.monotonic() + limit
 
             def done() -> bool:
@@ -238,7 +254,7 @@ def run_processes(scenario: Scenario, params: dict[str, dict], timeout_s: float 
             if status.get("finished") != "True" and not stop.requested:
                 raise TimeoutError(f"the cell did not finish the scenario within {limit:.0f} s")
             scheduling = {n: process_scheduling(pid) for n, pid in procs.pids().items()}
-            t_drain = time.monotonic() + (0.0 if stop.requested else 1.0)
+            t_drain = time.monotonic() + (DRAIN_AFTER_SIGNAL_S if stop.requested else DRAIN_S)["processes"]
             spin_until(ex, context, lambda: time.monotonic() > t_drain, timeout_s=0.05)
             node.destroy_node()
             run = {"supervision": procs.report(), **({"interrupted_by": stop.describe()} if stop.requested else {})}
