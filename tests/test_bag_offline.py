@@ -9,9 +9,10 @@ from bag_synthetic import write_record_bag
 from fivebar_control.headless import simulate
 from fivebar_control.scenario import scenario_from_mapping
 
-#: The ROS shells: nodes, the cell runner (it starts a graph) and replay (it publishes).
+#: The ROS shells: nodes, the cell runner (it starts a graph), replay (it publishes), the live
+#: Foxglove bridge (it subscribes).
 ROS_SHELLS = ("fivebar_control.nodes", "fivebar_sim.plant_node", "fivebar_control.cell", "fivebar_control.bag.replay",
-              "fivebar_control.study.runner")
+              "fivebar_control.view.foxglove")
 SHORT = {"name": "short", "waypoints": [[0.0, 0.15], [0.0, 0.035]], "segment_duration_s": 0.3,
          "controller": "multi", "hold_s": 0.02}
 
@@ -49,3 +50,16 @@ def test_core_and_offline_bag_tools_never_import_rclpy(tmp_path):
     result = json.loads(got.stdout.strip().splitlines()[-1])
     assert result == {"codes": [0, 0, 0, 0], "rclpy": []}, got.stderr
 
+
+
+def test_output_into_a_closed_pipe_ends_quietly(tmp_path):
+    """`fivebar bag info BAG | head`: the reader went away; exit 0, no traceback."""
+    sc = scenario_from_mapping(SHORT)
+    rec, _ = simulate(sc)
+    write_record_bag(tmp_path / "a.mcap", rec, sc)
+    code = "import sys; from fivebar_control.bag import cli; sys.exit(cli.main(sys.argv[1:]))"
+    for args in (["bag", "info", str(tmp_path / "a.mcap")], ["analyze", str(tmp_path / "a.mcap"), "--out", str(tmp_path)]):
+        proc = subprocess.Popen([sys.executable, "-c", code, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        proc.stdout.close()                    # as `head` does once it has its lines
+        err = proc.stderr.read().decode()
+        assert proc.wait(timeout=120) == 0 and "Traceback" not in err and "BrokenPipe" not in err, err

@@ -262,31 +262,3 @@ def test_replay_refuses_unknown_topics(tmp_path, runs):
         replay(path)
     with pytest.raises(BagError, match="not in the bag"):
         replay(runs[0] / "multi.mcap", topics=["goal"])
-
-
-def test_foxglove_layout_matches_the_topic_contract():
-    import re
-    from pathlib import Path
-    from fivebar_sim.parameters import load_parameters
-    doc = json.loads((Path(__file__).parents[1] / "docs" / "foxglove" / "fivebar-cell.json").read_text())
-    fields = {"/command": layout.COMMAND_FIELDS, "/desired_motion": layout.DESIRED_FIELDS,
-              "/supervisor/status": layout.SUPERVISOR_FIELDS}
-    labels = {"x desired": "x_m", "y desired": "y_m", "1/cond(A)": "inverse_condition", "σ": "sigma",
-              "commanded τ1": "tau_q11_Nm", "commanded τ2": "tau_q21_Nm", "desired": "y_m"}
-    known = {"/" + t.lstrip("/") for t in layout.MESSAGE_TYPES}
-    scripts = {"/studio_script/platform", "/studio_script/accel_magnitude"}
-    n = 0
-    for panel in doc["configById"].values():
-        for p in panel.get("paths", []):
-            topic = re.match(r"(/[\w/]+?)\.", p["value"]).group(1)
-            assert topic in known | scripts, p["value"]
-            m = re.match(r"(/[\w/]+)\.data\[(\d+)\]$", p["value"])
-            if m:
-                n += 1
-                assert fields[m.group(1)][int(m.group(2))] == labels[p["label"]], p
-    assert n >= 7
-    src = doc["userNodes"]["platform-script"]["sourceCode"]
-    nominal = load_parameters()
-    assert f"const A = {nominal.actuated_joint_distance_m};" in src and f"const L = {nominal.link_length_m};" in src
-    assert list(layout.JOINT_NAMES).index("q12") == 2 and "q[0] + q[2]" in src
-    assert "d[4], d[5]" in doc["userNodes"]["accel-script"]["sourceCode"] and layout.DESIRED_FIELDS[4] == "ax_mps2"

@@ -63,7 +63,7 @@ def test_cut_inside_a_chunk(short, tmp_path, compression):
 
 
 def test_indexed_readers_fail_on_a_cut_bag_and_recover_fixes_it(short, tmp_path):
-    from rosbags.highlevel import AnyReader
+    from rosbags.highlevel import AnyReader, AnyReaderError
     sc, rec = short
     full = tmp_path / "full.mcap"
     write_record_bag(full, rec, sc, chunk_size=64 * 1024)
@@ -71,7 +71,7 @@ def test_indexed_readers_fail_on_a_cut_bag_and_recover_fixes_it(short, tmp_path)
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(data[: int(len(data) * 0.7)])
     n_cut = len(_all_messages(cut))
-    with pytest.raises(Exception):
+    with pytest.raises(AnyReaderError, match="end magic"):   # an indexed reader needs the summary
         with AnyReader([cut]) as r:
             list(r.messages())
     out = tmp_path / "recovered.mcap"

@@ -44,23 +44,16 @@ def _save(fig, out: Path, name: str) -> str:
 
 
 def type2_locus(params: FiveBarParameters, xlim, ylim, samples: int = 401) -> list[np.ndarray]:
-    """Polylines (k, 2) of the Type 2 locus (sin q13 = 0) of the working mode inside the box."""
+    """Polylines (k, 2) of the Type 2 locus (det A = 0 of eq. 1, sin q13 = 0) of the working mode
+    inside the box [m]."""
     import contourpy
     kin = FiveBarKinematics(params)
     xs = np.linspace(xlim[0], xlim[1], samples)
     ys = np.linspace(ylim[0], ylim[1], samples)
     X, Y = np.meshgrid(xs, ys)
-    l = kin.l
-    u = []
-    ok = np.ones_like(X, dtype=bool)
-    for (bx, by), branch in zip(kin.base, kin.branches):
-        dx, dy = X - bx, Y - by
-        d = np.hypot(dx, dy)
-        ok &= (d > 0) & (d < 2 * l)
-        q = np.arctan2(dy, dx) + branch * np.arccos(np.clip(d / (2 * l), -1, 1))
-        u.append((X - (bx + l * np.cos(q)), Y - (by + l * np.sin(q))))
-    cross = u[0][0] * u[1][1] - u[0][1] * u[1][0]
-    z = np.ma.array(cross / (l * l), mask=~ok)
+    q11, q21, reachable = kin.inverse_kinematics_samples(X, Y)
+    a11, a12, a21, a22, *_ = kin.constraint_terms(X, Y, np.where(reachable, q11, 0.0), np.where(reachable, q21, 0.0))
+    z = np.ma.array((a11 * a22 - a12 * a21) / (kin.l * kin.l), mask=~reachable)
     lines = contourpy.contour_generator(xs, ys, z).lines(0.0)
     return [np.asarray(seg) for seg in lines if len(seg) > 1]
 
