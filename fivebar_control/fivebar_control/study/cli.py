@@ -46,6 +46,14 @@ def _is_table(path: Path) -> bool:
 
 
 def cmd_sweep(args) -> int:
+    try:
+        return sweep(args)
+    except KeyboardInterrupt:      # ^C before or after the runs (during them, run_sweep stops cleanly)
+        print("fivebar sweep: interrupted", file=sys.stderr)
+        return 130
+
+
+def sweep(args) -> int:
     from ..cli import print_summary
     from .runner import find_row, read_table, rerun, run_sweep, study_of_table, table_summary_lines
     from .spec import StudyError, load_study
