@@ -26,6 +26,11 @@ SEGMENT_TRIES = 200
 PATH_KEYS = {"waypoints", "region", "min_segment_m", "rest_outside_vc_band", "rest_band_margin", "start"}
 
 
+def finite_number(value) -> bool:
+    """A finite int or float (not a bool): what a study's numeric keys accept."""
+    return not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
+
+
 class PathError(ValueError):
     """A random-path specification that cannot be met; the message names the key."""
 
@@ -57,20 +62,20 @@ class RandomPathSpec:
         for axis, default in (("x", cls.region_x_m), ("y", cls.region_y_m)):
             lo_hi = region.get(axis, list(default))
             if (not isinstance(lo_hi, (list, tuple)) or len(lo_hi) != 2
-                    or not all(_finite(v) for v in lo_hi) or not lo_hi[0] < lo_hi[1]):
+                    or not all(finite_number(v) for v in lo_hi) or not lo_hi[0] < lo_hi[1]):
                 raise PathError(f"random_path.region.{axis}: expected [min, max] in metres, min < max, got {lo_hi!r}")
             bounds.append((float(lo_hi[0]), float(lo_hi[1])))
         min_seg = data.get("min_segment_m", cls.min_segment_m)
         margin = data.get("rest_band_margin", cls.rest_band_margin)
         for key, value in (("min_segment_m", min_seg), ("rest_band_margin", margin)):
-            if not _finite(value) or value < 0:
+            if not finite_number(value) or value < 0:
                 raise PathError(f"random_path.{key}: expected a number >= 0, got {value!r}")
         outside = data.get("rest_outside_vc_band", True)
         if not isinstance(outside, bool):
             raise PathError(f"random_path.rest_outside_vc_band: expected true or false, got {outside!r}")
         start = data.get("start")
         if start is not None:
-            if not (isinstance(start, (list, tuple)) and len(start) == 2 and all(_finite(v) for v in start)):
+            if not (isinstance(start, (list, tuple)) and len(start) == 2 and all(finite_number(v) for v in start)):
                 raise PathError(f"random_path.start: expected [x, y] in metres, got {start!r}")
             start = (float(start[0]), float(start[1]))
         return cls(n, bounds[0], bounds[1], float(min_seg), outside, float(margin), start)
@@ -109,7 +114,3 @@ class RandomPathSpec:
                 continue
         raise PathError(f"random_path: no feasible segment crossing the locus to waypoint {index} "
                         f"from {list(prev)} in {SEGMENT_TRIES} tries")
-
-
-def _finite(value) -> bool:
-    return not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)

@@ -29,7 +29,7 @@ import yaml
 
 from ..multi import ControlGains
 from ..scenario import BUILTIN
-from .paths import RandomPathSpec
+from .paths import RandomPathSpec, finite_number
 
 STUDY_KEYS = {"name", "runs", "seed", "base", "set", "sample", "random_path", "report"}
 DISTRIBUTIONS = {"uniform": ("low", "high"), "normal": ("mean", "std"), "choice": ("values",),
@@ -52,7 +52,7 @@ class InputsError(StudyError):
 
 
 def _number(value, key: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+    if not finite_number(value):
         raise StudyError(f"{key}: expected a finite number, got {value!r}")
     return float(value)
 
