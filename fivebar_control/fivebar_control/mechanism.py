@@ -17,7 +17,7 @@ import math
 import numpy as np
 
 from fivebar_sim.kinematics import FiveBarKinematics, free_direction_2x2
-from fivebar_sim.parameters import FiveBarParameters
+from fivebar_sim.parameters import WORKING_MODES, FiveBarParameters
 
 from .metrics import ASSEMBLY_MODE_HYSTERESIS, platform_positions
 
@@ -84,27 +84,20 @@ def workspace_box(params: FiveBarParameters) -> tuple[tuple[float, float], tuple
 
 def type2_locus(params: FiveBarParameters, branches: tuple[int, int], xlim, ylim,
                 samples: int = 301) -> list[np.ndarray]:
-    """Polylines (k, 2) [m] of the Type 2 locus (sin q13 = 0: distal links aligned, det A = 0) of the
-    working mode ``branches`` inside the box: the zero contour of (x - A12) x (x - A22) / l^2 over a
-    grid, A_i2 from the inverse kinematics of that working mode."""
+    """Polylines (k, 2) [m] of the Type 2 locus (det A = 0 of eq. 1: distal links aligned, sin q13 = 0)
+    of the working mode ``branches`` inside the box: the zero contour of det A / l^2 over a grid, A from
+    the inverse kinematics of that working mode (FiveBarKinematics.inverse_kinematics_samples and
+    constraint_terms)."""
     import contourpy
-    kin = FiveBarKinematics(params)
+    mode = next(name for name, b in WORKING_MODES.items() if b == tuple(branches))
+    kin = FiveBarKinematics(dataclasses.replace(params, working_mode=mode))
     xs = np.linspace(xlim[0], xlim[1], samples)
     ys = np.linspace(ylim[0], ylim[1], samples)
     X, Y = np.meshgrid(xs, ys)
-    l = kin.l
-    u = []
-    ok = np.ones_like(X, dtype=bool)
-    for (bx, by), branch in zip(kin.base, branches):
-        dx, dy = X - bx, Y - by
-        d = np.hypot(dx, dy)
-        ok &= (d > 0) & (d < 2 * l)
-        q = np.arctan2(dy, dx) + branch * np.arccos(np.clip(d / (2 * l), -1, 1))
-        u.append((X - (bx + l * np.cos(q)), Y - (by + l * np.sin(q))))
-    cross = u[0][0] * u[1][1] - u[0][1] * u[1][0]
-    z = np.ma.array(cross / (l * l), mask=~ok)
-    lines = contourpy.contour_generator(xs, ys, z).lines(0.0)
-    return [np.asarray(seg) for seg in lines if len(seg) > 1]
+    q11, q21, reachable = kin.inverse_kinematics_samples(X, Y)
+    a11, a12, a21, a22, *_ = kin.constraint_terms(X, Y, np.where(reachable, q11, 0.0), np.where(reachable, q21, 0.0))
+    z = np.ma.array((a11 * a22 - a12 * a21) / (kin.l * kin.l), mask=~reachable)
+    return [np.asarray(seg) for seg in contourpy.contour_generator(xs, ys, z).lines(0.0) if len(seg) > 1]
 
 
 class MechanismView:
