@@ -132,3 +132,17 @@ def test_wilson_interval():
     assert wilson_interval(10, 10)[1] == pytest.approx(1.0)
     lo, hi = wilson_interval(50, 100)
     assert lo == pytest.approx(1 - hi) and hi - lo == pytest.approx(2 * 1.96 * 0.05, rel=0.03)
+
+
+def test_the_command_line_runs_a_study_on_its_own_local_cluster(tmp_path):
+    import subprocess
+    import sys
+    import yaml
+    study_file = tmp_path / "own.yaml"
+    study_file.write_text(yaml.safe_dump({**STUDY, "name": "own", "runs": 4}))
+    cmd = [sys.executable, "-m", "fivebar_control.cli", "sweep", str(study_file), "--out", str(tmp_path / "own"),
+           "--workers", "1", "--no-progress"]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=SWEEP_TIMEOUT_S)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "own: 4/4 runs in the table (4 run now, 0 already there)" in done.stdout
+    assert read_table(tmp_path / "own").column("run").to_pylist() == [0, 1, 2, 3]
