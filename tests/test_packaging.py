@@ -436,7 +436,7 @@ def _generated_parameter_files(steps: list[DockerStep]) -> set[str]:
     """The parameter files the image's `for mode in ...; do cell_params.py ... -o FILE` step writes."""
     out = set()
     for step in steps:
-        m = re.search(r"for (\w+) in ([\w ]+); do (.*?); done", step.argument)
+        m = re.search(r"for (\w+) in ([\w ]+);\s*do\s+(.*?);\s*done", step.argument)
         if step.instruction == "RUN" and m and "cell_params.py" in m.group(3):
             var, values, body = m.group(1), m.group(2).split(), shlex.split(m.group(3))
             target = body[body.index("-o") + 1]
