@@ -304,7 +304,7 @@ def test_launch_file_starts_every_node(monkeypatch, tmp_path, mode):
 
     from fivebar_control import cell  # the parameters must be the ones `fivebar cell` uses
     from fivebar_control.scenario import load_scenario
-    expected = cell.node_parameters(load_scenario("paper"), "paper", mode, bag, processes=True)
+    expected = cell.node_parameters(load_scenario("paper"), mode, bag, processes=True)
     for name, kw in started.items():
         (params,) = kw["parameters"]
         want = dict(expected[name])
