@@ -115,3 +115,31 @@ def write_record_bag(path: str | os.PathLike, record: RunRecord, scenario, *, mo
     else:
         w.flush()
     return w
+
+
+#: Wall-clock origin of the stamps of :func:`write_answered_bag` [ns].
+WALL_START_NS = 1_700_000_000_000_000_000
+
+
+def write_answered_bag(path, record: RunRecord, scenario, answers: dict, diagnostics: Sequence = ()) -> np.ndarray:
+    """A real-time bag (wall-clock stamps from WALL_START_NS) whose commands are ``answers``:
+    {row: [receive delay after the sample's stamp, ns, ...]}; ``diagnostics``: [(row, {key: value})]
+    as one-status DiagnosticArrays of the plant, logged at that row. Returns the stamps."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from fivebar_msgs_py import wire
+    w = write_record_bag(path, record, scenario, mode="realtime", finish=False, stamp_offset_ns=WALL_START_NS,
+                         topics=[t for t in layout.MESSAGE_TYPES if t != layout.COMMAND])
+    w.add_topic("/command", layout.MESSAGE_TYPES[layout.COMMAND])
+    w.add_topic("/diagnostics", layout.MESSAGE_TYPES[layout.DIAGNOSTICS])
+    stamps = np.round(record.time_s * 1e9).astype(np.int64) + WALL_START_NS
+    for k, delays in sorted(answers.items()):
+        for delay in delays:
+            w.write("/command", wire.encode_command(record.command[k], int(stamps[k])), int(stamps[k]) + delay,
+                    int(stamps[k]))
+    for k, values in diagnostics:
+        msg = DiagnosticArray(status=[DiagnosticStatus(name="fivebar plant", values=[
+            KeyValue(key=key, value=str(v)) for key, v in values.items()])])
+        msg.header.stamp = convert.ns_to_time(int(stamps[k]))
+        w.write("/diagnostics", serialize_message(msg), int(stamps[k]), int(stamps[k]))
+    w.finish()
+    return stamps

@@ -11,11 +11,11 @@ from fivebar_control.bag import cli
 from fivebar_control.bag.figures import type2_locus
 from fivebar_control.bag.reader import BagError
 from fivebar_control.bag.replay import replay
-from bag_synthetic import LOG_DELAYS_NS, write_record_bag
+from bag_synthetic import LOG_DELAYS_NS, write_answered_bag, write_record_bag
 from fivebar_control.headless import simulate
 from fivebar_control.metrics import RunRecord
 from fivebar_control.scenario import scenario_from_mapping
-from fivebar_msgs_py import layout, qos, wire
+from fivebar_msgs_py import layout, qos
 
 SHORT = {"name": "short", "waypoints": [[0.0, 0.15], [0.0, 0.035], [0.0, 0.15]], "segment_duration_s": 0.4,
          "controller": "multi", "hold_s": 0.05}
@@ -89,23 +89,6 @@ def test_realtime_bag_gets_timing_figure_and_compare(runs, capsys):
     assert "crossings_done" in capsys.readouterr().out
 
 
-START_NS = 1_700_000_000_000_000_000
-
-
-def _realtime_bag(path, sc, rec, answers):
-    """A real-time bag (wall-clock stamps) whose commands are ``answers``: {row: [delay_ns, ...]}."""
-    w = write_record_bag(path, rec, sc, mode="realtime", finish=False, stamp_offset_ns=START_NS,
-                         topics=[t for t in layout.MESSAGE_TYPES if t != layout.COMMAND])
-    w.add_topic("/command", layout.MESSAGE_TYPES[layout.COMMAND])
-    stamps = np.round(rec.time_s * 1e9).astype(np.int64) + START_NS
-    for k, delays in sorted(answers.items()):
-        for delay in delays:
-            w.write("/command", wire.encode_command(rec.command[k], int(stamps[k])), int(stamps[k]) + delay,
-                    int(stamps[k]))
-    w.finish()
-    return stamps
-
-
 def test_loop_statistics_count_late_answers_and_runs_of_misses(runs, tmp_path):
     """Latency over every answer (late ones too); a sample without an answer by its deadline is missed."""
     from fivebar_control.bag.reader import read_run
@@ -117,7 +100,7 @@ def test_loop_statistics_count_late_answers_and_runs_of_misses(runs, tmp_path):
     answers.update({k: [1_500_000] for k in range(10, 15)})          # 1.5 ms: late, 5 in a row
     answers.update({50: [], 51: [], 52: []})                         # never answered
     answers[60] = [200_000, 900_000]                                 # answered twice, both on time
-    _realtime_bag(tmp_path / "late.mcap", sc, part, answers)
+    write_answered_bag(tmp_path / "late.mcap", part, sc, answers)
     _, info = read_run(tmp_path / "late.mcap")
     stats = loop_statistics(info, sc.control_period_s, 1)
     assert stats["deadlines"] == n - 1 and stats["missed_deadlines"] == 5 + 3

@@ -68,7 +68,7 @@ def _shade_sigma(ax, t, sigma, label=True) -> None:
                    label="σ > 0 (VC active)" if (i == 0 and label) else None)
 
 
-def path_figure(record: RunRecord, info: RunInfo, params: FiveBarParameters, out: Path) -> str:
+def path_figure(record: RunRecord, info: RunInfo, params: FiveBarParameters):
     fig, ax = _plt().subplots(figsize=(6.4, 5.6))
     x = platform_positions(FiveBarKinematics(params), record.joint_position)
     pts = np.vstack([x, record.desired_position])
@@ -85,10 +85,10 @@ def path_figure(record: RunRecord, info: RunInfo, params: FiveBarParameters, out
     ax.set(xlabel="x [m]", ylabel="y [m]", title="Platform path", xlim=(lo[0], hi[0]), ylim=(max(lo[1], 0), hi[1]))
     ax.set_aspect("equal")
     ax.legend(loc="best", fontsize=8)
-    return _save(fig, out, "path.png")
+    return fig
 
 
-def torques_figure(record: RunRecord, t: np.ndarray, params: FiveBarParameters, out: Path) -> str:
+def torques_figure(record: RunRecord, t: np.ndarray, params: FiveBarParameters):
     fig, axes = _plt().subplots(2, 1, sharex=True, figsize=(8, 5))
     lim = params.torque_limit_Nm
     for i, ax in enumerate(axes):
@@ -101,10 +101,10 @@ def torques_figure(record: RunRecord, t: np.ndarray, params: FiveBarParameters, 
         ax.legend(loc="upper right", fontsize=8)
     axes[0].set_title("Actuator torques")
     axes[-1].set_xlabel("t [s]")
-    return _save(fig, out, "torques.png")
+    return fig
 
 
-def acceleration_figure(record: RunRecord, t: np.ndarray, out: Path) -> str:
+def acceleration_figure(record: RunRecord, t: np.ndarray):
     fig, axes = _plt().subplots(2, 1, sharex=True, figsize=(8, 5))
     am = np.hypot(record.imu_acceleration[:, 0], record.imu_acceleration[:, 1])
     dm = np.hypot(*record.desired_acceleration.T)
@@ -116,11 +116,10 @@ def acceleration_figure(record: RunRecord, t: np.ndarray, out: Path) -> str:
     _shade_sigma(axes[1], t, record.sigma)
     axes[1].plot(t, am - dm, lw=0.8, color="C3")
     axes[1].set(xlabel="t [s]", ylabel="error [m/s²]")
-    return _save(fig, out, "accel_error.png")
+    return fig
 
 
-def conditioning_figure(record: RunRecord, t: np.ndarray, info: RunInfo, params: FiveBarParameters,
-                        out: Path) -> str:
+def conditioning_figure(record: RunRecord, t: np.ndarray, info: RunInfo, params: FiveBarParameters):
     fig, ax = _plt().subplots(figsize=(8, 3.6))
     ax.plot(t, inverse_condition_numbers(FiveBarKinematics(params), record.joint_position), lw=1.0,
             label="1/cond(A) (from joint_states)")
@@ -133,16 +132,16 @@ def conditioning_figure(record: RunRecord, t: np.ndarray, info: RunInfo, params:
         ax.axhline(scenario.gains.epsilon, color="k", lw=0.6, ls="--", label=f"ε = {scenario.gains.epsilon:g}")
     ax.set(xlabel="t [s]", ylabel="1/cond(A), σ [-]", title="Distance to Type 2 and the VC weight")
     ax.legend(fontsize=8)
-    return _save(fig, out, "conditioning.png")
+    return fig
 
 
-def assembly_mode_figure(record: RunRecord, t: np.ndarray, out: Path) -> str:
+def assembly_mode_figure(record: RunRecord, t: np.ndarray):
     fig, ax = _plt().subplots(figsize=(8, 2.8))
     ax.step(t, assembly_modes(record.joint_position), where="post", lw=1.0, label="assembly mode")
     ax.plot(t, np.sin(record.joint_position[:, 4]), lw=0.6, alpha=0.6, label="sin q13")
     ax.set(xlabel="t [s]", ylim=(-1.3, 1.3), title="Assembly mode")
     ax.legend(fontsize=8)
-    return _save(fig, out, "assembly_mode.png")
+    return fig
 
 
 def diagnostic_series(diagnostics) -> dict:
@@ -160,7 +159,7 @@ def diagnostic_series(diagnostics) -> dict:
     return series
 
 
-def timing_figure(info: RunInfo, out: Path) -> str:
+def timing_figure(info: RunInfo):
     """Latency over time (all answers) with the deadline and the misses, the period histogram, and the
     diagnostics counters that change, each on its own axes."""
     a = info.arrays
@@ -191,15 +190,21 @@ def timing_figure(info: RunInfo, out: Path) -> str:
     for ax, (key, v) in zip(axes[2:], counters.items()):
         ax.step((v[:, 0] - t0) * 1e-9, v[:, 1], where="post", lw=1.0)
         ax.set(xlabel="t [s]", ylabel=key.split("/")[-1], title=f"diagnostics: {key}")
-    return _save(fig, out, "timing.png")
+    return fig
+
+
+def run_figures(record: RunRecord, info: RunInfo, params: FiveBarParameters) -> dict:
+    """{file name: matplotlib Figure} of every figure for the run (timing.png for real-time bags only)."""
+    t = record.time_s - (record.time_s[0] if len(record) else 0.0)
+    out = {"path.png": path_figure(record, info, params), "torques.png": torques_figure(record, t, params),
+           "accel_error.png": acceleration_figure(record, t),
+           "conditioning.png": conditioning_figure(record, t, info, params),
+           "assembly_mode.png": assembly_mode_figure(record, t)}
+    if is_realtime(info):
+        out["timing.png"] = timing_figure(info)
+    return out
 
 
 def figures(record: RunRecord, info: RunInfo, params: FiveBarParameters, out: Path) -> list[str]:
-    """Every figure for the run into ``out``; returns the file names."""
-    t = record.time_s - (record.time_s[0] if len(record) else 0.0)
-    files = [path_figure(record, info, params, out), torques_figure(record, t, params, out),
-             acceleration_figure(record, t, out), conditioning_figure(record, t, info, params, out),
-             assembly_mode_figure(record, t, out)]
-    if is_realtime(info):
-        files.append(timing_figure(info, out))
-    return files
+    """Every figure for the run saved into ``out``; returns the file names."""
+    return [_save(fig, out, name) for name, fig in run_figures(record, info, params).items()]
