@@ -77,14 +77,16 @@ def bench_constraint_dynamics(params, calls: int = 20000) -> float:
 
 
 def bench_paper_real_time(scenario, repeats: int = REPEATS) -> tuple[float, float, float]:
-    """(median wall time [s], median and best simulated time / wall time) of a headless paper run."""
-    walls = []
+    """(median wall time [s], median simulated time / wall time, median simulated time / CPU time of
+    this process) of a headless paper run; the CPU figure moves less with the machine's load."""
+    walls, cpus = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         run_scenario(scenario)
         walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
     wall = statistics.median(walls)
-    return wall, scenario.duration_s / wall, scenario.duration_s / min(walls)
+    return wall, scenario.duration_s / wall, scenario.duration_s / statistics.median(cpus)
 
 
 def bench_period_parts(scenario, repeats: int = REPEATS) -> dict[str, float]:
@@ -144,12 +146,12 @@ def main() -> None:
     print(f"  raw pinocchio constraintDynamics call        {bench_constraint_dynamics(params):8.2f} us")
     for backend in BACKENDS:
         variant = dataclasses.replace(scenario, backend=backend)
-        wall, factor, best = bench_paper_real_time(variant)
+        wall, factor, per_cpu = bench_paper_real_time(variant)
         tags = [t for t, on in (("dynamics default", backend == DEFAULT_BACKEND),
                                 ("paper scenario's", backend == scenario.backend)) if on]
         print(f"  paper scenario ({scenario.duration_s:.2f} s simulated, period {scenario.control_period_s * 1e3:g} ms, "
               f"substeps {scenario.substeps}, {backend}{' (' + ', '.join(tags) + ')' if tags else ''}): "
-              f"{wall:.3f} s wall = {factor:.1f}x real time (best {best:.1f}x)")
+              f"{wall:.3f} s wall = {factor:.1f}x real time ({per_cpu:.1f}x per CPU second)")
         print("    per period: " + ", ".join(f"{name} {us:.1f} us" for name, us in bench_period_parts(variant).items()))
     print(f"  paper scenario, kkt vs pinocchio: {backend_agreement(scenario)}")
 
