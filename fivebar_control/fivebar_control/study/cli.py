@@ -73,6 +73,9 @@ def sweep(args) -> int:
         if args.runs is not None:
             study = study.with_runs(args.runs)
         out_dir = Path(args.out) if args.out else DEFAULT_ROOT / study.name
+    for key in {k for pair in maps for k in pair}:
+        if key not in study.input_keys:
+            raise StudyError(f"--map: {key!r} is not a varying input of the study (inputs: {list(study.input_keys)})")
     ref = str(source) if args.out is None or _is_table(source) else f"{source} --out {out_dir}"
 
     if args.rerun is not None:

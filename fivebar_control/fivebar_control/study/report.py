@@ -177,6 +177,10 @@ def write_report(table: pa.Table, study: Study, out_dir: str | Path, study_ref: 
     maps = list(maps) or list(study.maps) or _default_maps(study)
     if maps:
         lines += ["## Success maps", ""]
+    inputs = sorted(c[len("input."):] for c in table.column_names if c.startswith("input."))
+    for key in {k for pair in maps for k in pair}:
+        if key not in inputs:
+            raise StudyError(f"map: {key!r} is not an input of the table (inputs: {inputs})")
     for x_key, y_key in maps:
         name = f"map_{_slug(x_key)}__{_slug(y_key)}.png"
         success_map(table, x_key, y_key, out / name)

@@ -204,7 +204,7 @@ class Study:
                 epsilon = out.get("epsilon", self.fixed.get("epsilon", self.base.get("epsilon", ControlGains().epsilon)))
                 out["waypoints"] = self.random_path.generate(rng, self.base_scenario().plant_params, epsilon)
         except ValueError as exc:     # a truncated normal out of tries, a random path that cannot be drawn
-            raise InputsError(f"run {run}: {exc}", out) from None
+            raise InputsError(str(exc), out) from None
         return out
 
     def complete(self, inputs: Mapping[str, Any]) -> bool:
