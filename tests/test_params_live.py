@@ -33,7 +33,8 @@ def test_epsilon_set_by_a_parameter_call_changes_sigma_on_the_next_samples():
     assert scenario.gains.epsilon == OLD
     params = node_parameters(scenario, "lockstep", bag_path=None, processes=False)
     with graph() as g:
-        plant = g.add(PlantNode, **{**params["plant"], "min_state_subscribers": 4, "start_delay_s": 0.0})
+        plant = g.add(PlantNode, **{**params["plant"], "min_state_subscribers": 4, "start_delay_s": 0.0,
+                                    "recorder_node": ""})                  # no recorder here
         g.add(TrajectoryGeneratorNode, **params["trajectory_generator"])
         for cls in (CtcNode, VcNode):
             g.add(cls, **params[cls.node_name])

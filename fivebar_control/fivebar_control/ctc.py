@@ -10,15 +10,15 @@ from __future__ import annotations
 
 import math
 
+from fivebar_msgs_py import rules
+
 from .model import ControlModel, ModelTerms, PlatformState
 from .trajectory import DesiredMotion
 
 
 def check_gains(kp: float, kd: float, name: str) -> tuple[float, float]:
-    for key, value in (("kp", kp), ("kd", kd)):
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-            raise ValueError(f"{name}.{key}: must be a positive number, got {value!r}")
-    return float(kp), float(kd)
+    """(kp, kd) by their rules (fivebar_msgs_py.rules.KP, KD); RuleError names ``name``.kp / .kd."""
+    return rules.KP.check(kp, f"{name}.kp"), rules.KD.check(kd, f"{name}.kd")
 
 
 class ComputedTorqueController:

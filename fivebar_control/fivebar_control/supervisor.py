@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 
+from fivebar_msgs_py import rules
 from fivebar_sim.kinematics import inverse_condition_number
 
 from .model import ModelEvaluationError, ModelTerms
@@ -53,8 +54,7 @@ class Supervisor:
     """Chooses the weight of each law from the state sample's A (eq. 47)."""
 
     def __init__(self, epsilon: float = 0.1, controller: str = "multi"):
-        if not (math.isfinite(epsilon) and 0.0 < epsilon < 0.5):
-            raise ValueError(f"epsilon must be in (0, 0.5) (1/cond(A) <= 1), got {epsilon!r}")
+        rules.EPSILON.check(epsilon)
         if controller not in CONTROLLERS:
             raise ValueError(f"controller: {controller!r} is not one of {CONTROLLERS}")
         self.epsilon = float(epsilon)

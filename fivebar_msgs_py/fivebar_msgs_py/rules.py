@@ -66,7 +66,8 @@ SEGMENT_DURATION_S = Rule("segment_duration_s", "duration of a quintic segment [
 #: Rest at the last waypoint after the motion.
 HOLD_S = Rule("hold_s", "rest at the last waypoint [s]", 0.0, 3600.0)
 #: Supervisor threshold on 1/cond(A) (eq. 47); 1/cond(A) <= 1, so 2 eps <= 1.
-EPSILON = Rule("epsilon", "supervisor threshold on 1/cond(A) (eq. 47)", 0.0, 0.5, exclusive_minimum=True)
+EPSILON = Rule("epsilon", "supervisor threshold on 1/cond(A) (eq. 47)", 0.0, 0.5, exclusive_minimum=True,
+               exclusive_maximum=True)
 #: Proportional and derivative gains of the CTC (eq. 6) and VC (eq. 36) error dynamics.
 KP = Rule("kp", "proportional gain [1/s^2]", 0.0, 1e8, exclusive_minimum=True)
 KD = Rule("kd", "derivative gain [1/s]", 0.0, 1e5, exclusive_minimum=True)
