@@ -83,7 +83,7 @@ def by_ns(msg: MarkerArray) -> dict[str, Marker]:
 def test_markers_draw_the_sample_in_the_base_frame(rig):
     rig.plan.publish(convert.planned_path_msg(WAYPOINTS, 0))
     rig.wait_for_peers()
-    assert rig.spin(lambda: rig.node._waypoints is not None)
+    assert rig.spin(lambda: rig.node._path.action == Marker.ADD)
     q, stamp, sigma = joints(0.0, 0.09), 1_234_000_000, 0.6
     rig.send(stamp, q, sigma)
     assert rig.spin(lambda: rig.got), "no MarkerArray on mechanism"

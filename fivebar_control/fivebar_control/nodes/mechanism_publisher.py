@@ -44,7 +44,7 @@ from .common import MODEL_PARAMETERS, node_model
 #: Latest sample only: a slow viewer never holds a publisher of the control loop back.
 LATEST = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
 #: Points of the Type 2 locus per message at most (the locus is resampled to this).
-MAX_LOCUS_POINTS = 200
+MAX_LOCUS_POINTS = 120
 LINK_WIDTH_M = 0.003
 JOINT_DIAMETER_M = 0.008
 PLATFORM_DIAMETER_M = 0.012
@@ -80,41 +80,54 @@ def locus_segments(polylines, max_points: int = MAX_LOCUS_POINTS) -> list[tuple]
     return out
 
 
-def mechanism_markers(frame: mech.MechanismFrame, stamp: Time, locus: list[tuple],
-                      waypoints: list[tuple[float, float]] | None) -> MarkerArray:
-    """The MarkerArray of one frame (see the module docstring for the namespaces)."""
-    def marker(ns: str, kind: int, hex_colour: str, scale: tuple[float, float, float]) -> Marker:
-        m = Marker(ns=ns, id=0, type=kind, action=Marker.ADD, color=_colour(hex_colour), frame_locked=False)
-        m.header.frame_id = layout.WORLD_FRAME
-        m.header.stamp = stamp
-        m.pose.orientation.w = 1.0
-        m.scale.x, m.scale.y, m.scale.z = scale
-        return m
+def _marker(ns: str, kind: int, hex_colour: str, scale: tuple[float, float, float]) -> Marker:
+    m = Marker(ns=ns, id=0, type=kind, action=Marker.ADD, color=_colour(hex_colour), frame_locked=False)
+    m.header.frame_id = layout.WORLD_FRAME
+    m.pose.orientation.w = 1.0
+    m.scale.x, m.scale.y, m.scale.z = scale
+    return m
 
-    links = marker("links", Marker.LINE_LIST, frame.colour, (LINK_WIDTH_M, 0.0, 0.0))
+
+def locus_marker(locus: list[tuple]) -> Marker:
+    """The type2_locus LINE_LIST (built once per working mode: its points are most of the message)."""
+    m = _marker("type2_locus", Marker.LINE_LIST, mech.LOCUS_COLOUR, (THIN_LINE_M, 0.0, 0.0))
+    m.points = [_point(p) for seg in locus for p in seg]
+    return m
+
+
+def planned_path_marker(waypoints: list[tuple[float, float]] | None) -> Marker:
+    """The planned_path LINE_STRIP (built once per plan); DELETE without a plan."""
+    m = _marker("planned_path", Marker.LINE_STRIP, mech.PLANNED_PATH_COLOUR, (THIN_LINE_M, 0.0, 0.0))
+    if waypoints:
+        m.points = [_point(p) for p in waypoints]
+    else:
+        m.action = Marker.DELETE
+    return m
+
+
+def mechanism_markers(frame: mech.MechanismFrame, stamp: Time, locus: Marker, path: Marker) -> MarkerArray:
+    """The MarkerArray of one frame (see the module docstring for the namespaces); ``locus`` and
+    ``path`` (:func:`locus_marker`, :func:`planned_path_marker`) get the frame's stamp."""
+    links = _marker("links", Marker.LINE_LIST, frame.colour, (LINK_WIDTH_M, 0.0, 0.0))
     segments = frame.links()
     links.points = [_point(p) for seg in segments for p in seg]
     links.colors = [_colour(mech.BASE_LINK_COLOUR if i == len(segments) - 1 else frame.colour)
                     for i in range(len(segments)) for _ in range(2)]
-    joints = marker("joints", Marker.SPHERE_LIST, frame.colour, (JOINT_DIAMETER_M,) * 3)
+    joints = _marker("joints", Marker.SPHERE_LIST, frame.colour, (JOINT_DIAMETER_M,) * 3)
     joints.points = [_point(p) for p in (*frame.base, *frame.elbows)]
     joints.colors = [_colour(mech.BASE_JOINT_COLOUR)] * 2 + [_colour(frame.colour)] * 2
-    platform = marker("platform", Marker.SPHERE, mech.PLATFORM_COLOUR, (PLATFORM_DIAMETER_M,) * 3)
+    platform = _marker("platform", Marker.SPHERE, mech.PLATFORM_COLOUR, (PLATFORM_DIAMETER_M,) * 3)
     platform.pose.position = _point(frame.platform)
-    path = marker("planned_path", Marker.LINE_STRIP, mech.PLANNED_PATH_COLOUR, (THIN_LINE_M, 0.0, 0.0))
-    if waypoints:
-        path.points = [_point(p) for p in waypoints]
-    else:
-        path.action = Marker.DELETE
-    locus_marker = marker("type2_locus", Marker.LINE_LIST, mech.LOCUS_COLOUR, (THIN_LINE_M, 0.0, 0.0))
-    locus_marker.points = [_point(p) for seg in locus for p in seg]
-    arrow = marker("free_direction", Marker.ARROW, mech.FREE_DIRECTION_COLOUR, (0.002, 0.005, 0.006))
+    arrow = _marker("free_direction", Marker.ARROW, mech.FREE_DIRECTION_COLOUR, (0.002, 0.005, 0.006))
     tip = frame.free_arrow_tip()
     if tip is None:
         arrow.action = Marker.DELETE
     else:
         arrow.points = [_point(frame.platform), _point(tip)]
-    return MarkerArray(markers=[links, joints, platform, path, locus_marker, arrow])
+    markers = [links, joints, platform, path, locus, arrow]
+    for m in markers:
+        m.header.stamp = stamp
+    return MarkerArray(markers=markers)
 
 
 class MechanismPublisher(Node):
@@ -129,9 +142,9 @@ class MechanismPublisher(Node):
         self._pending: tuple | None = None     # (stamp, position) of the sample to draw next
         self._last_ns: int | None = None       # stamp of the last sample taken for drawing
         self._sigma = 0.0
-        self._waypoints: list | None = None
+        self._path = planned_path_marker(None)
         self._locus_key = None
-        self._locus: list[tuple] = []
+        self._locus: Marker | None = None
         self.pub = self.create_publisher(MarkerArray, layout.MECHANISM, qos.STREAM)
         self.inputs = InputGuard(self)
         self.inputs.subscribe(JointState, self.state_topic, self._on_state, LATEST)
@@ -171,15 +184,15 @@ class MechanismPublisher(Node):
         points = planned_path_waypoints(deserialize_message(data, PoseArray))
         if not all(math.isfinite(v) for p in points for v in p):
             raise MessageError(f"planned_path: non-finite waypoint in {points}")
-        self._waypoints = points
+        self._path = planned_path_marker(points)
 
     def _draw(self, sigma: float) -> None:
         (stamp, position), self._pending = self._pending, None
         frame = self.view.frame(position, sigma)
         if frame.working_mode != self._locus_key:
             self._locus_key = frame.working_mode
-            self._locus = locus_segments(self.view.locus(frame.working_mode))
-        self.pub.publish(mechanism_markers(frame, ns_to_time(stamp), self._locus, self._waypoints))
+            self._locus = locus_marker(locus_segments(self.view.locus(frame.working_mode)))
+        self.pub.publish(mechanism_markers(frame, ns_to_time(stamp), self._locus, self._path))
         self.published += 1
 
 
