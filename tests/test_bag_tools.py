@@ -8,7 +8,6 @@ import pytest
 import rclpy
 
 from fivebar_control.bag import cli
-from fivebar_control.bag.figures import type2_locus
 from fivebar_control.bag.reader import BagError
 from fivebar_control.bag.replay import replay
 from bag_synthetic import LOG_DELAYS_NS, write_answered_bag, write_record_bag
@@ -138,21 +137,6 @@ def test_bag_info_and_recover_cli(runs, tmp_path, capsys):
     assert "complete" in out and "/joint_states" in out
     assert cli.main(["bag", "recover", str(d / "multi.mcap"), str(tmp_path / "r.mcap")]) == 0
     assert "recovered" in capsys.readouterr().out and (tmp_path / "r.mcap").exists()
-
-
-def test_type2_locus_is_where_sin_q13_vanishes(runs):
-    from fivebar_sim.kinematics import FiveBarKinematics
-    _, sc, *_ = runs
-    kin = FiveBarKinematics(sc.plant_params)
-    lines = type2_locus(sc.plant_params, (-0.05, 0.05), (0.01, 0.16))
-    pts = np.vstack(lines)
-    assert len(pts) > 50
-    for x, y in pts[:: max(1, len(pts) // 40)]:
-        q11, q21 = kin.inverse_kinematics(x, y)
-        assert abs(np.sin(kin.passive_angles(q11, q21, x, y)[2])) < 2e-3
-    # the paper path crosses it between A (0, 0.15) and B (0, 0.035)
-    on_axis = pts[np.abs(pts[:, 0]) < 1e-3]
-    assert np.all((on_axis[:, 1] > 0.035) & (on_axis[:, 1] < 0.15))
 
 
 # ---- replay -------------------------------------------------------------------------------------

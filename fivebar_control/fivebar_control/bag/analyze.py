@@ -38,8 +38,8 @@ def write_report(out: Path, bag: str, summary: dict, info: RunInfo, files: Seque
                  crossings_source: str) -> Path:
     lines = [f"# Run report: {Path(bag).name}", ""]
     lines.append(f"Scenario **{summary.get('scenario')}**, controller **{summary.get('controller')}**, "
-                 f"mode **{info.mode or 'unknown'}**; parameters from {params_source}; "
-                 f"planned crossings from {crossings_source}.")
+                 f"mode **{info.mode or 'unknown'}** (log times: {info.log_time} clock); parameters from "
+                 f"{params_source}; planned crossings from {crossings_source}.")
     lines.append("")
     for w in warnings(info):
         lines += [f"> **Bag {w.split(':', 1)[0]}**:{w.split(':', 1)[1]}", ""]

@@ -79,17 +79,6 @@ class TopicData:
     type_hash: str = ""
 
 
-@dataclasses.dataclass
-class BagContents:
-    path: str
-    profile: str
-    library: str
-    topics: dict          # topic -> TopicData
-    metadata: dict        # name -> dict (the last record of each name)
-    report: ScanReport
-    message_encodings: dict  # topic -> encoding
-
-
 class TopicDecoder:
     """Decodes the batches of one topic: fixed-layout types into columns, others (with their schema's
     definition, ``keep_messages``) into dicts (:func:`fivebar_msgs_py.wire.decode_message`)."""

@@ -22,6 +22,7 @@ import numpy as np
 from fivebar_sim.kinematics import FiveBarKinematics
 from fivebar_sim.parameters import FiveBarParameters
 
+from ..mechanism import type2_locus
 from ..metrics import RunRecord, assembly_modes, inverse_condition_numbers, platform_positions
 from .reader import RunInfo
 from .summary import answer_latencies, control_period_s, is_realtime, run_scenario
@@ -43,21 +44,6 @@ def _save(fig, out: Path, name: str) -> str:
     return name
 
 
-def type2_locus(params: FiveBarParameters, xlim, ylim, samples: int = 401) -> list[np.ndarray]:
-    """Polylines (k, 2) of the Type 2 locus (det A = 0 of eq. 1, sin q13 = 0) of the working mode
-    inside the box [m]."""
-    import contourpy
-    kin = FiveBarKinematics(params)
-    xs = np.linspace(xlim[0], xlim[1], samples)
-    ys = np.linspace(ylim[0], ylim[1], samples)
-    X, Y = np.meshgrid(xs, ys)
-    q11, q21, reachable = kin.inverse_kinematics_samples(X, Y)
-    a11, a12, a21, a22, *_ = kin.constraint_terms(X, Y, np.where(reachable, q11, 0.0), np.where(reachable, q21, 0.0))
-    z = np.ma.array((a11 * a22 - a12 * a21) / (kin.l * kin.l), mask=~reachable)
-    lines = contourpy.contour_generator(xs, ys, z).lines(0.0)
-    return [np.asarray(seg) for seg in lines if len(seg) > 1]
-
-
 def _shade_sigma(ax, t, sigma, label=True) -> None:
     on = sigma > 0.0
     if not on.any():
@@ -74,7 +60,8 @@ def path_figure(record: RunRecord, info: RunInfo, params: FiveBarParameters):
     pts = np.vstack([x, record.desired_position])
     pts = pts[np.all(np.isfinite(pts), axis=1)]
     lo, hi = pts.min(axis=0) - 0.03, pts.max(axis=0) + 0.03
-    for i, seg in enumerate(type2_locus(params, (lo[0], hi[0]), (max(lo[1], 1e-4), hi[1]))):
+    locus = type2_locus(params, params.working_mode_branches, (lo[0], hi[0]), (max(lo[1], 1e-4), hi[1]), samples=401)
+    for i, seg in enumerate(locus):
         ax.plot(seg[:, 0], seg[:, 1], color="red", lw=1.2, ls="--", label="Type 2 locus" if i == 0 else None)
     ax.plot(record.desired_position[:, 0], record.desired_position[:, 1], color="0.4", lw=2.5, alpha=0.6,
             label="planned")

@@ -109,10 +109,6 @@ class Batch:
     def __len__(self) -> int:
         return int(self.channel_id.shape[0])
 
-    def data(self, i: int) -> bytes:
-        o = int(self.offset[i])
-        return self.buffer[o:o + int(self.length[i])]
-
 
 @dataclasses.dataclass
 class ScanReport:
@@ -134,10 +130,6 @@ class ScanReport:
     damage: list = dataclasses.field(default_factory=list)   # [Damage]: parts not used
     trailing_bytes: int = 0                  # bytes after the closing magic
     orphan_messages: int = 0                 # messages on a channel the file does not define
-
-    @property
-    def crc_errors(self) -> int:
-        return sum(1 for d in self.damage if "CRC" in d.reason)
 
     @property
     def announced_messages(self) -> int | None:

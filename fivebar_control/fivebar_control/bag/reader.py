@@ -22,7 +22,7 @@ from ..metrics import RunRecord
 from .decode import TopicData, TopicDecoder
 from .join import Matched, hold, index_by_stamp, stamp_column
 from .mcapio import McapFormatError, McapScanner, ScanReport
-from .writer import CELL_METADATA, RECORDING_METADATA, WRITER_METADATA
+from .writer import CELL_METADATA, WRITER_METADATA
 
 #: Topics (relative to the cell's namespace) without which no RunRecord can be built.
 REQUIRED_TOPICS = (layout.JOINT_STATES, layout.IMU, layout.COMMAND, layout.DESIRED_MOTION)
@@ -76,14 +76,14 @@ def _open(path: str) -> McapScanner:
         raise BagError(f"{path}: cannot read it ({exc.strerror})") from None
 
 
-def _make_decoder(scanner: McapScanner, cid: int, keep_messages: bool, widths: dict) -> TopicDecoder:
+def _make_decoder(scanner: McapScanner, cid: int, keep_messages: bool) -> TopicDecoder:
     ch = scanner.channels[cid]
     sc = scanner.schemas.get(ch.schema_id)
     stats = scanner.report.statistics
     # a capacity from the summary, never more messages than the file could hold (a damaged count)
     capacity = min(stats["channel_message_counts"].get(cid, 0) if stats else 0, scanner.report.file_size // 40)
     cdr_ok = ch.message_encoding == "cdr" and sc is not None
-    width = widths.get(ch.topic, len(ARRAY_FIELDS.get(_suffix_match(ch.topic), ())) or None)
+    width = len(ARRAY_FIELDS.get(_suffix_match(ch.topic), ())) or None
     definition = sc.data.decode("utf-8", "replace") if cdr_ok and sc.encoding == "ros2msg" else None
     dec = TopicDecoder(ch.topic, sc.name if sc else "", capacity, width, keep_messages and cdr_ok, definition,
                        fixed=cdr_ok)
@@ -92,8 +92,8 @@ def _make_decoder(scanner: McapScanner, cid: int, keep_messages: bool, widths: d
     return dec
 
 
-def read_bag(path: str | os.PathLike, topics: Iterable[str] | None = None, *, keep_messages: bool = True,
-             array_widths: dict | None = None) -> BagContents:
+def read_bag(path: str | os.PathLike, topics: Iterable[str] | None = None, *,
+             keep_messages: bool = True) -> BagContents:
     """Every (selected) topic of an MCAP bag, decoded. Raises :class:`BagError`."""
     path = _resolve(os.fspath(path))
     scanner = _open(path)
@@ -108,7 +108,7 @@ def read_bag(path: str | os.PathLike, topics: Iterable[str] | None = None, *, ke
             for sel in np.split(order, cuts):
                 cid = int(batch.channel_id[sel[0]])
                 if cid not in decoders:
-                    decoders[cid] = (_make_decoder(scanner, cid, keep_messages, array_widths or {})
+                    decoders[cid] = (_make_decoder(scanner, cid, keep_messages)
                                      if _selected(scanner.channels[cid].topic, wanted) else None)
                 dec = decoders[cid]
                 if dec is not None:
@@ -229,11 +229,6 @@ class RunInfo:
         return self.report.problems()
 
     @property
-    def excluded_s(self) -> float:
-        """Seconds of messages announced by excluded (damaged) chunks."""
-        return sum(d.seconds for d in self.report.damage)
-
-    @property
     def duration_s(self) -> float:
         r = self.report
         return (r.last_log_time - r.first_log_time) * 1e-9 if r.first_log_time is not None else 0.0
@@ -242,10 +237,6 @@ class RunInfo:
     def log_time(self) -> str:
         """'sim' when the bag's log times are sim time (lock-step recordings), else 'wall'."""
         return self.metadata.get(WRITER_METADATA, {}).get("log_time", "wall")
-
-    @property
-    def recording(self) -> dict:
-        return self.metadata.get(RECORDING_METADATA, {})
 
     def get(self, name: str, default=None):
         """The attribute ``name`` (for callers written against the former info dict)."""
