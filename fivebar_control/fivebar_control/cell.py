@@ -32,7 +32,7 @@ from .supervision import ProcessSupervisor, node_command
 #: node name -> (module, class, console-script function)
 NODES = {
     "recorder": ("fivebar_control.nodes.recorder", "Recorder", "main"),
-    # off the control path (listens only, own timer, normal priority): the drawing on `mechanism`
+    # off the control path (listens only, normal priority): the drawing on `mechanism`
     "mechanism_publisher": ("fivebar_control.nodes.mechanism_publisher", "MechanismPublisher", "main"),
     "trajectory_generator": ("fivebar_control.nodes.trajectory_generator", "TrajectoryGeneratorNode", "main"),
     "ctc_controller": ("fivebar_control.nodes.ctc_controller", "CtcNode", "main"),
@@ -260,7 +260,7 @@ def run_processes(scenario: Scenario, params: dict[str, dict], timeout_s: float 
             run = {"supervision": procs.report(), **({"interrupted_by": stop.describe()} if stop.requested else {})}
             return {**{k: _diagnostic_value(v) for k, v in status.items()}, "scheduling": scheduling, **run}, {}
         finally:
-            procs.stop()
+            procs.stop(order=("plant", "recorder"))
             rclpy.try_shutdown(context=context)
             os.unlink(params_file)
 

@@ -9,8 +9,8 @@ restarts ends the run with :class:`NodeFailure`.
 Signals: every child starts with SIGINT and SIGTERM ignored, so a signal that arrives while it is still
 importing cannot end it with a traceback; ``run_nodes`` then installs its own handlers (a stop flag).
 :meth:`ProcessSupervisor.stop` therefore repeats SIGINT until the process exits (or kills it at the
-deadline), the nodes that only take part first and ``last`` (the recorder) after them, so it records
-everything they sent.
+deadline). The cell stops the plant first (no new samples), then the recorder while every other writer
+is still there to deliver what it sent (reliable QoS resends from the writer), then the rest.
 """
 from __future__ import annotations
 
@@ -102,12 +102,12 @@ class ProcessSupervisor:
     def pids(self) -> dict[str, int]:
         return {name: p.pid for name, p in self.procs.items()}
 
-    def stop(self, last: tuple[str, ...] = ("recorder",), grace_s: float = 1.5, resend_s: float = 0.2) -> None:
-        """SIGINT to every node but ``last``, repeated until they exit, then to ``last``; a process still
-        there ``grace_s`` after its first SIGINT is killed."""
+    def stop(self, order: tuple[str, ...] = (), grace_s: float = 3.0, resend_s: float = 0.2) -> None:
+        """SIGINT, repeated until they exit, to the nodes of ``order`` one after the other, then to all
+        others together; a process still there ``grace_s`` after its first SIGINT is killed."""
         self._due.clear()
-        first = [n for n in self.procs if n not in last]
-        for group in (first, [n for n in self.procs if n in last]):
+        groups = [[n] for n in order if n in self.procs] + [[n for n in self.procs if n not in order]]
+        for group in groups:
             deadline = time.monotonic() + grace_s
             while True:
                 alive = [n for n in group if self.procs[n].poll() is None]

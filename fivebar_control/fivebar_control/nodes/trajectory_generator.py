@@ -11,7 +11,9 @@ is the start) with `segment_duration_s` (one value for every segment, or one per
 latched on planned_path. A geometry_msgs/PointStamped on `goal` adds a quintic segment
 (Planner.add_goal); a goal that is infeasible or that goals.goal_problem refuses (outside the
 working mode's workspace, on the Type 2 locus or in the VC band of the supervisor's `epsilon`) is
-refused with a logged reason and the running motion is not disturbed.
+refused with a logged reason and the running motion is not disturbed. While the plant's `diagnostics`
+report a watchdog fault the desired motion holds the measured pose; when it clears, the rest of the plan
+is re-planned from the measured pose (fivebar_control.replan.Recovery).
 """
 from __future__ import annotations
 
@@ -22,6 +24,7 @@ from fivebar_msgs_py.convert import planned_path_msg
 from fivebar_msgs_py.layout import array_stamp
 from fivebar_msgs_py.node_tools import InputGuard, ParameterRefused, ParameterSpec, declare_parameters, run_nodes
 from fivebar_sim.kinematics import FiveBarKinematics
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseArray
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
@@ -31,6 +34,7 @@ from std_msgs.msg import Float64MultiArray
 from ..goals import goal_problem
 from ..metrics import platform_positions
 from ..planner import Planner
+from ..replan import Recovery
 from ..scenario import ScenarioError, check_segment_durations, check_waypoints
 from ..trajectory import TrajectoryError
 from .common import MODEL_PARAMETERS, PAPER_DEFAULTS, node_model
@@ -73,6 +77,7 @@ class TrajectoryGeneratorNode(Node):
         except (ScenarioError, TrajectoryError) as exc:
             raise ParameterRefused(f"trajectory_generator: waypoints refused: {exc}") from None
         self.kin = FiveBarKinematics(model)
+        self.recovery = Recovery(self.planner)
         self.period_ns = int(round(values["control_period_s"] * 1e9))
         self.stop_time_s = values["stop_time_s"]
         self.next_stamp_ns = None       # the stamp announced ahead
@@ -86,6 +91,7 @@ class TrajectoryGeneratorNode(Node):
         self.inputs = InputGuard(self)
         self.inputs.subscribe(JointState, layout.JOINT_STATES, self._on_state, qos.STREAM)
         self.inputs.subscribe(PointStamped, layout.GOAL, self._on_goal, qos.STREAM)
+        self.inputs.subscribe(DiagnosticArray, layout.DIAGNOSTICS, self._on_diagnostics, qos.STREAM)
         self._publish_plan(0)
 
     def _publish_plan(self, stamp_ns: int) -> None:
@@ -104,15 +110,36 @@ class TrajectoryGeneratorNode(Node):
             self.origin_ns = stamp
         self.last_stamp_ns = stamp
         self.last_position = position
+        if self.recovery.holding:
+            self.recovery.observe(self.platform_position())
         if stamp != self.next_stamp_ns:
-            self.pub_desired.publish(wire.encode_desired(self.planner.sample(self.plan_time_s(stamp)), stamp))
+            self.pub_desired.publish(wire.encode_desired(self.recovery.sample(self.plan_time_s(stamp)), stamp))
         # the plant's stamps are origin + k period, the origin exact in a float64 (array_stamp): the next
         # one as the controllers will decode it
         k = self.period_index(stamp)
         self.next_stamp_ns = array_stamp(self.origin_ns + (k + 1) * self.period_ns)
         t_next = (k + 1) * self.period_ns * 1e-9
         if self.stop_time_s == 0.0 or t_next < self.stop_time_s + 0.5 * self.period_ns * 1e-9:
-            self.pub_desired.publish(wire.encode_desired(self.planner.sample(t_next), self.next_stamp_ns))
+            self.pub_desired.publish(wire.encode_desired(self.recovery.sample(t_next), self.next_stamp_ns))
+
+    def platform_position(self):
+        """The platform (x, y) [m] of the last joint_states sample."""
+        return platform_positions(self.kin, np.array(self.last_position)[None, :])[0]
+
+    def _on_diagnostics(self, data: bytes) -> None:
+        """The plant's watchdog state ('fivebar plant' ERROR: torque zeroed): hold, then re-plan."""
+        for status in deserialize_message(data, DiagnosticArray).status:
+            if status.name != "fivebar plant" or self.last_position is None:
+                continue
+            t_s = self.plan_time_s(self.last_stamp_ns)
+            if status.level == DiagnosticStatus.ERROR:
+                if not self.recovery.holding:
+                    self.get_logger().warning(f"watchdog fault at t = {t_s:.3f} s: holding the measured pose")
+                self.recovery.fault(t_s, self.platform_position())
+            elif self.recovery.holding:
+                join = self.recovery.clear(t_s, self.platform_position())
+                self.get_logger().info(f"watchdog fault cleared at t = {t_s:.3f} s: re-planned"
+                                       + (f" ({join.duration_s:.3f} s to {join.end})" if join else ""))
 
     def _on_goal(self, data: bytes) -> None:
         msg = deserialize_message(data, PointStamped)
@@ -123,7 +150,7 @@ class TrajectoryGeneratorNode(Node):
                 raise TrajectoryError(f"goal {list(goal)} refused: {reason}")
             if self.last_position is None:
                 raise TrajectoryError(f"goal {list(goal)} refused: no joint_states received yet")
-            platform = platform_positions(self.kin, np.array(self.last_position)[None, :])[0]
+            platform = self.platform_position()
             piece = self.planner.add_goal(goal, self.get_parameter("goal_segment_duration_s").value,
                                           self.plan_time_s(self.last_stamp_ns), platform)
         except TrajectoryError as exc:

@@ -1,0 +1,123 @@
+"""Faults while the per-node cell runs: a controller killed or stalled mid-run. The plant goes on, its
+watchdog brings the torque to zero within its bound, the dead node is restarted, the trajectory generator
+re-plans from the measured pose, the run completes and the catch-up does not saturate."""
+from __future__ import annotations
+
+import signal
+import threading
+import time
+
+import numpy as np
+import psutil
+import pytest
+import yaml
+from mcap_ros2.reader import read_ros2_messages
+
+from fivebar_control.bag.reader import read_run
+from fivebar_control.cell import run_cell
+from fivebar_control.scenario import load_scenario
+from fivebar_msgs_py import layout
+
+WATCHDOG_PERIODS = 20     # the plant's default
+
+
+def scenario(tmp_path, segment_s):
+    path = tmp_path / "faults.yaml"
+    path.write_text(yaml.safe_dump({"name": "faults", "waypoints": [[0.0, 0.15], [0.0, 0.035], [0.0, 0.15]],
+                                    "segment_duration_s": segment_s, "controller": "multi", "hold_s": 0.3}))
+    return path
+
+
+def node_process(name: str, timeout_s: float = 60.0) -> psutil.Process:
+    """The child process of this test that runs node ``name`` (started by the cell)."""
+    t_end = time.monotonic() + timeout_s
+    while time.monotonic() < t_end:
+        for p in psutil.Process().children(recursive=True):
+            try:
+                if f"__node:={name}" in p.cmdline():
+                    return p
+            except psutil.NoSuchProcess:
+                pass
+        time.sleep(0.1)
+    raise AssertionError(f"no process of node {name}")
+
+
+def run_with_fault(tmp_path, mode, segment_s, fault):
+    """run_cell --processes in a thread; ``fault()`` acts on the node processes once the plant steps."""
+    out = {}
+    bag = tmp_path / "faults.mcap"
+
+    def target():
+        try:
+            out["run"] = run_cell(str(scenario(tmp_path, segment_s)), mode, processes=True, bag=bag,
+                                  timeout_s=120.0)
+        except BaseException as exc:  # noqa: BLE001 - re-raised in the test thread
+            out["error"] = exc
+    thread = threading.Thread(target=target)
+    thread.start()
+    node_process("plant")
+    t_end = time.monotonic() + 60.0
+    while not (bag.exists() and bag.stat().st_size > 20_000) and time.monotonic() < t_end:
+        time.sleep(0.05)        # the recorder has written its first chunk: the plant is stepping
+    fault_ns = time.time_ns()           # real time: the plant's stamps are this clock
+    fault()
+    thread.join(timeout=180.0)
+    if "error" in out:
+        raise out["error"]
+    return out["run"], fault_ns
+
+
+def stamps(bag, topic) -> np.ndarray:
+    """Sorted stamps [ns] of a topic's messages: header stamps of joint_states, the answered sample's
+    stamp of commands."""
+    out = []
+    for m in read_ros2_messages(str(bag), topics=["/" + topic]):
+        msg = m.ros_msg
+        out.append(int(msg.data[2]) if topic == layout.COMMAND else
+                   layout.array_stamp(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec))
+    return np.array(sorted(out))
+
+
+def zero_torque_runs(applied: np.ndarray) -> list[tuple[int, int]]:
+    """(first, last) sample index of every stretch of exactly zero applied torque (the watchdog's)."""
+    zero = np.all(applied == 0.0, axis=1)
+    edges = np.flatnonzero(np.diff(np.r_[0, zero.astype(int), 0]))
+    return list(zip(edges[::2], edges[1::2] - 1))
+
+
+@pytest.mark.parametrize("fault_kind", ["kill-ctc", "stall-supervisor-200ms"])
+def test_faults_realtime_watchdog_zeroes_the_torque_and_the_cell_recovers(tmp_path, fault_kind):
+    def fault():
+        if fault_kind == "kill-ctc":
+            node_process("ctc_controller").send_signal(signal.SIGKILL)
+        else:
+            p = node_process("supervisor")
+            p.send_signal(signal.SIGSTOP)
+            time.sleep(0.2)
+            p.send_signal(signal.SIGCONT)
+    run, fault_ns = run_with_fault(tmp_path, "realtime", 2.5, fault)
+    record, _ = read_run(run.bag_path)
+    samples, answered = stamps(run.bag_path, layout.JOINT_STATES), stamps(run.bag_path, layout.COMMAND)
+    runs = [(a, b) for a, b in zero_torque_runs(record.applied_torque) if samples[b] >= fault_ns]
+    assert runs, "the watchdog never zeroed the torque after the fault"
+    first, last = runs[0]
+    # zero torque within the watchdog bound after the last sample that was answered before it
+    last_answered = np.searchsorted(samples, answered[answered < samples[first]].max())
+    print(f"torque zero {first - last_answered} periods after the last answer, for {last - first + 1} periods")
+    # (+10: under load the real-time plant integrates several overdue periods in one tick)
+    assert first - last_answered <= WATCHDOG_PERIODS + 10
+    # the controllers came back and the catch-up stayed inside the torque limit
+    assert last < len(record) - 10 and np.any(record.applied_torque[last + 1:] != 0.0)
+    limit = np.array(load_scenario(str(tmp_path / "faults.yaml")).plant_params.torque_limit_Nm)
+    print(f"largest catch-up command {np.abs(record.command[last + 1:]).max(axis=0)} N m (limit {limit})")
+    assert np.all(np.abs(record.command[last + 1:]) < limit), "the catch-up saturated"
+    assert run.summary["saturated_periods"] == 0
+    restarts = run.summary["supervision"]["restarts"]
+    assert restarts == ({"ctc_controller": 1} if fault_kind == "kill-ctc" else {})
+    assert run.summary["loop"]["watchdog_faults"] >= 1 and run.summary["loop"]["watchdog_recoveries"] >= 1
+
+
+def test_faults_lockstep_killed_controller_is_restarted_and_the_run_succeeds(tmp_path):
+    run, _ = run_with_fault(tmp_path, "lockstep", 0.6, lambda: node_process("vc_controller").send_signal(signal.SIGKILL))
+    assert run.summary["supervision"]["restarts"] == {"vc_controller": 1}
+    assert run.summary["crossings_done"] == run.summary["crossings_planned"] and run.summary["success"]
