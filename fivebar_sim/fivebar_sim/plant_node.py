@@ -12,8 +12,8 @@ counts) is the scheduler's; this node wires its timers and topics to it:
 Only stamped commands answering a published sample are taken, and only while ``command_source`` is
 the one node publishing on ``command``; a second publisher is an ERROR and its commands are refused.
 Watchdog: ``watchdog_periods`` periods without a valid command -> zero torque and an ERROR diagnostic.
-The first sample waits until the graph has matched (and ``recorder_node`` subscribes to
-``recorded_topics``), then ``start_delay_s``. The plant is the clock source: ``use_sim_time`` is refused.
+The first sample waits until the graph has matched (and ``recorder_node`` subscribes to every topic
+of ``recorded_topics``, each with its publisher in the graph), then ``start_delay_s``. The plant is the clock source: ``use_sim_time`` is refused.
 """
 from __future__ import annotations
 
@@ -71,6 +71,10 @@ PARAMETERS = (
                   minimum=0, maximum=1000),
     ParameterSpec("recorder_node", "", "name of the recorder to wait for before the first sample ('' = none)",
                   read_only=True),
+    ParameterSpec("recorded_topics", RECORDED_TOPICS, "topics the recorder must subscribe to, each with its "
+                  "publisher in the graph, before the first sample (/clock: lock-step only)", read_only=True,
+                  check=lambda v: None if set(v) <= set(RECORDED_TOPICS) else
+                  f"unknown topic(s) {sorted(set(v) - set(RECORDED_TOPICS))}; the cell's are {RECORDED_TOPICS}"),
     ParameterSpec("command_source", "supervisor", "the one node allowed to publish on `command`", read_only=True),
     ParameterSpec("graph_check_period_s", 0.1, "how often the publishers of `command` are checked [s]",
                   minimum=1e-3, maximum=60.0, read_only=True),
@@ -109,8 +113,10 @@ class PlantNode(Node):
         self.start_delay_ns = int(p["start_delay_s"] * 1e9)
         self.min_state_subscribers = p["min_state_subscribers"]
         self.recorder_node = p["recorder_node"]
+        self.recorded_topics = [t for t in p["recorded_topics"] if t != layout.CLOCK or self.mode == "lockstep"]
         self.command_source = p["command_source"]
         self.foreign_publishers: list[str] = []
+        self._command_publishers = 0    # publishers on `command` at the last check
         self.started = False
         self.clock_started = False      # real time: the loop's wall clock runs
         self.finished = False
@@ -145,13 +151,14 @@ class PlantNode(Node):
             self.scheduler.lockstep_wait_ns = int(value * 1e9)
 
     def _recorder_ready(self) -> bool:
-        """The recorder (if any) subscribes to every recorded topic, and the plant's own have matched it."""
+        """The recorder (if any) subscribes to every topic of ``recorded_topics``, each of them has its
+        publisher in the graph, and the plant's own publishers have matched the recorder."""
         if not self.recorder_node:
             return True
-        for topic in RECORDED_TOPICS:
-            if topic == layout.CLOCK and self.pub_clock is None:
-                continue
+        for topic in self.recorded_topics:
             if not any(i.node_name == self.recorder_node for i in self.get_subscriptions_info_by_topic(topic)):
+                return False
+            if not self.get_publishers_info_by_topic(topic):
                 return False
         own = [self.pub_imu, self.pub_diag] + ([self.pub_clock] if self.pub_clock is not None else [])
         return all(pub.get_subscription_count() > 0 for pub in own)
@@ -200,9 +207,13 @@ class PlantNode(Node):
             self.finished_wall_ns = time.monotonic_ns()
             self.publish_diagnostics()
 
-    def _integrate(self, torques: list[tuple[float, float]]) -> None:
-        """Integrate one period per torque (the scheduler's choice), then publish the next sample."""
+    def _advance(self, periods_due) -> bool:
+        """Integrate the periods the scheduler says are due (``periods_due(wall_ns)`` -> one torque per
+        period), report a watchdog change or a lock-step miss at once, publish the next sample."""
         was_fault, was_missed = self.watchdog.fault, self.scheduler.stats.missed_deadlines
+        torques = periods_due(time.monotonic_ns())
+        if not torques:
+            return False
         for tau in torques:
             self.plant.step(tau)
         if self.watchdog.fault != was_fault:
@@ -215,13 +226,11 @@ class PlantNode(Node):
         elif self.mode == "lockstep" and self.scheduler.stats.missed_deadlines != was_missed:
             self.publish_diagnostics()      # a lock-step wait expired: say so now, not after the watchdog
         self.publish_sample()
+        return True
 
     def _advance_lockstep(self) -> None:
-        while self.started and not self.finished:
-            torques = self.scheduler.lockstep_periods(time.monotonic_ns())
-            if not torques:
-                return
-            self._integrate(torques)
+        while self.started and not self.finished and self._advance(self.scheduler.lockstep_periods):
+            pass
 
     def _realtime_tick(self) -> None:
         now = time.monotonic_ns()
@@ -230,9 +239,7 @@ class PlantNode(Node):
             if self.started and self.scheduler.first_answer_ready(now):
                 self._start_clock(now)
         elif not self.finished:
-            torques = self.scheduler.realtime_tick(now)
-            if torques:
-                self._integrate(torques)
+            self._advance(self.scheduler.realtime_tick)
 
     # ---- commands ---------------------------------------------------------------------------
     def _on_command(self, data: bytes) -> None:
@@ -244,6 +251,8 @@ class PlantNode(Node):
             raise                           # counted and reported by the input guard as well
         if not self.started or self.finished:
             return
+        if self.count_publishers(layout.COMMAND) != self._command_publishers:
+            self._check_command_publishers()        # a publisher came or went: who is it (5 us when none did)
         if self.foreign_publishers:
             reason = self.scheduler.refuse_foreign(f"{self.foreign_publishers} also publish on `command`")
         else:
@@ -259,8 +268,9 @@ class PlantNode(Node):
 
     def _check_command_publishers(self) -> None:
         """Any node but ``command_source`` publishing on `command` is a fault: no command is taken then."""
-        foreign = sorted({i.node_name for i in self.get_publishers_info_by_topic(layout.COMMAND)}
-                         - {self.command_source})
+        publishers = self.get_publishers_info_by_topic(layout.COMMAND)
+        self._command_publishers = len(publishers)
+        foreign = sorted({i.node_name for i in publishers} - {self.command_source})
         if foreign != self.foreign_publishers:
             self.foreign_publishers = foreign
             if foreign:
