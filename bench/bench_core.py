@@ -134,6 +134,22 @@ def backend_agreement(scenario) -> str:
     return text
 
 
+def substep_accuracy(scenario, reference_substeps: int = 8) -> str:
+    """Encoder readings of the paper run (kkt) with 1 and 2 RK4 substeps against ``reference_substeps``,
+    in encoder counts, with each one's speed: how much integration accuracy a substep buys."""
+    kkt = dataclasses.replace(scenario, backend="kkt")
+    res = scenario.plant_params.encoder_resolution_rad
+    ref = run_scenario(dataclasses.replace(kkt, substeps=reference_substeps)).joint_position
+    rows = []
+    for substeps in (1, 2):
+        variant = dataclasses.replace(kkt, substeps=substeps)
+        counts = np.max(np.abs(run_scenario(variant).joint_position - ref)) / res
+        _, factor, per_cpu = bench_paper_real_time(variant, repeats=3)
+        rows.append(f"substeps {substeps}: readings within {counts:.0f} count(s) of substeps {reference_substeps}, "
+                    f"{factor:.1f}x real time ({per_cpu:.1f}x per CPU second)")
+    return "; ".join(rows)
+
+
 def main() -> None:
     scenario = load_scenario("paper")
     params = scenario.plant_params
@@ -154,6 +170,7 @@ def main() -> None:
               f"{wall:.3f} s wall = {factor:.1f}x real time ({per_cpu:.1f}x per CPU second)")
         print("    per period: " + ", ".join(f"{name} {us:.1f} us" for name, us in bench_period_parts(variant).items()))
     print(f"  paper scenario, kkt vs pinocchio: {backend_agreement(scenario)}")
+    print(f"  paper scenario, kkt: {substep_accuracy(scenario)}")
 
 
 if __name__ == "__main__":
