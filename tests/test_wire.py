@@ -87,3 +87,56 @@ def test_command_bytes_validate_like_typed_commands():
             convert.command_fields(wire.decode_array(serialize_message(Float64MultiArray(data=bad))))
     with pytest.raises(MessageError):
         wire.decode_array(wire.encode_command((0.1, 0.2), 5)[:-5])
+
+
+def _definition(type_name):
+    from fivebar_control.bag.definitions import message_definition
+    return message_definition(type_name)
+
+
+def test_any_type_decodes_from_its_definition_as_rclpy_does():
+    """wire.decode_message (the bag tools' decoder: no rclpy) against rclpy's deserializer."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from geometry_msgs.msg import PointStamped
+    plan = convert.planned_path_msg([(0.0, 0.15), (-0.01, 0.035), (0.02, 0.1)], 123_456_789_000)
+    got = wire.decode_message("geometry_msgs/msg/PoseArray", _definition("geometry_msgs/msg/PoseArray"),
+                              serialize_message(plan))
+    assert got["header"] == {"stamp": {"sec": 123, "nanosec": 456_789_000}, "frame_id": layout.WORLD_FRAME}
+    assert [(p["position"]["x"], p["position"]["y"], p["orientation"]["w"]) for p in got["poses"]] == \
+        [(p.position.x, p.position.y, p.orientation.w) for p in plan.poses]
+    diag = DiagnosticArray(status=[DiagnosticStatus(level=DiagnosticStatus.WARN, name="fivebar plant", message="m",
+                                                    hardware_id="hw", values=[KeyValue(key="k", value="1.5")]),
+                                   DiagnosticStatus(level=DiagnosticStatus.ERROR, name="b")])
+    got = wire.decode_message("diagnostic_msgs/msg/DiagnosticArray",
+                              _definition("diagnostic_msgs/msg/DiagnosticArray"), serialize_message(diag))
+    assert [(s["level"], s["name"], s["message"], s["hardware_id"], s["values"]) for s in got["status"]] == \
+        [(1, "fivebar plant", "m", "hw", [{"key": "k", "value": "1.5"}]), (2, "b", "", "", [])]
+    goal = PointStamped()
+    goal.point.x, goal.point.y = 0.01, -0.2
+    got = wire.decode_message("geometry_msgs/msg/PointStamped", _definition("geometry_msgs/msg/PointStamped"),
+                              serialize_message(goal))
+    assert got["point"] == {"x": 0.01, "y": -0.2, "z": 0.0}
+    imu = convert.imu_msg(5, (1.0, 2.0, 3.0), (0.1, 0.2, 0.3), 0.01, 0.02)
+    got = wire.decode_message("sensor_msgs/msg/Imu", _definition("sensor_msgs/msg/Imu"), serialize_message(imu))
+    assert got["linear_acceleration_covariance"] == list(imu.linear_acceleration_covariance)
+    assert got["angular_velocity"] == {"x": 0.1, "y": 0.2, "z": 0.3}
+
+
+def test_damaged_bytes_of_any_type_raise_message_error_only():
+    data = serialize_message(convert.planned_path_msg([(0.0, 0.15)] * 4, 7))
+    definition = _definition("geometry_msgs/msg/PoseArray")
+    for cut in range(0, len(data), 7):
+        with pytest.raises(MessageError):
+            wire.decode_message("geometry_msgs/msg/PoseArray", definition, data[:cut])
+    huge = bytearray(data)
+    huge[24:28] = b"\xff\xff\xff\x7f"                     # the poses count
+    with pytest.raises(MessageError, match="announced"):
+        wire.decode_message("geometry_msgs/msg/PoseArray", definition, bytes(huge))
+
+
+def test_big_endian_cdr_is_read():
+    import struct
+    body = struct.pack(">I", 1) + struct.pack(">I", 2) + b"x\x00" + b"\x00\x00" + struct.pack(">III", 3, 3, 0)
+    body += struct.pack(">I", 3) + b"\x00" * 4 + struct.pack(">3d", 1.5, -2.0, 3.25)   # pad to 8 (payload offset 24)
+    assert wire.decode_array(b"\x00\x00\x00\x00" + body) == (1.5, -2.0, 3.25)
+    assert wire.decode_array(wire.encode_array((1.5, -2.0, 3.25), ("a", "b", "c"))) == (1.5, -2.0, 3.25)
