@@ -140,3 +140,9 @@ def test_big_endian_cdr_is_read():
     body += struct.pack(">I", 3) + b"\x00" * 4 + struct.pack(">3d", 1.5, -2.0, 3.25)   # pad to 8 (payload offset 24)
     assert wire.decode_array(b"\x00\x00\x00\x00" + body) == (1.5, -2.0, 3.25)
     assert wire.decode_array(wire.encode_array((1.5, -2.0, 3.25), ("a", "b", "c"))) == (1.5, -2.0, 3.25)
+
+
+@pytest.mark.parametrize("stamp", [0, 1_500_000_001, 1_797_112_262_645_673_216])
+def test_clock_encodes_as_rclpy(stamp):
+    from rosgraph_msgs.msg import Clock
+    assert wire.encode_clock(stamp) == serialize_message(Clock(clock=convert.ns_to_time(stamp)))

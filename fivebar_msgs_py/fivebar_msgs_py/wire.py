@@ -8,7 +8,7 @@ a sequence a uint32 count then the elements; a fixed array only the elements.
 * :class:`CdrReader` walks a message field by field (either byte order) and can record the
   "structural" byte spans (lengths, counts, string contents) that fix the offsets of the numeric
   fields: the bag reader (``fivebar_control.bag.cdr``) builds its vectorised templates from them.
-* The per-period JointState and Float64MultiArray of the cell: fixed-layout encoders and decoders,
+* The per-period JointState, Float64MultiArray and Clock of the cell: fixed-layout encoders and decoders,
   several times cheaper than rclpy's (de)serialization into Python message objects; the values are
   validated exactly as in :mod:`.convert`.
 * :func:`decode_message` decodes any type from its ``ros2msg`` definition text (what an MCAP schema
@@ -261,6 +261,16 @@ def encode_desired(desired, stamp_ns: int) -> bytes:
 def encode_supervisor(inverse_condition: float, sigma: float, state_stamp_ns: int) -> bytes:
     """Serialized :func:`convert.supervisor_msg`."""
     return encode_array(convert.supervisor_row(inverse_condition, sigma, state_stamp_ns), SUPERVISOR_FIELDS)
+
+
+# ---- Clock --------------------------------------------------------------------------------------
+_CLOCK = struct.Struct("<4siI")
+
+
+def encode_clock(stamp_ns: int) -> bytes:
+    """Serialized rosgraph_msgs/Clock holding ``stamp_ns`` [ns]."""
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    return _CLOCK.pack(_LE, sec, nsec)
 
 
 # ---- any type, from its ros2msg definition -------------------------------------------------------

@@ -20,7 +20,7 @@ from typing import Callable, Iterable, Sequence
 import rclpy
 from rclpy.node import Node
 
-from fivebar_msgs_py import layout, qos
+from fivebar_msgs_py import layout, qos, wire
 from fivebar_msgs_py.rules import GATE_TIMEOUT_S, REPLAY_RATE
 from fivebar_msgs_py.node_tools import make_executor
 
@@ -154,9 +154,6 @@ class Replayer(Node):
             first = None
             has_clock = layout.CLOCK in self.plan
             current = None
-            from rclpy.serialization import serialize_message
-            from rosgraph_msgs.msg import Clock
-            from fivebar_msgs_py.convert import ns_to_time
             for ch, lt, pt, data in scanner.messages():
                 if not self.context.ok():
                     break
@@ -177,7 +174,7 @@ class Replayer(Node):
                         current = pt
                         self.instants += 1
                         if not has_clock:
-                            self._clock_pub.publish(serialize_message(Clock(clock=ns_to_time(pt))))
+                            self._clock_pub.publish(wire.encode_clock(pt))
                             self.published[layout.CLOCK] += 1
                 pub.publish(data)
                 self.published[ch.topic] += 1
