@@ -78,6 +78,7 @@ def test_realtime_bag_gets_timing_figure_and_compare(runs, capsys):
     assert (out / "timing.png").exists()
     summary = json.loads((out / "summary.json").read_text())
     assert summary.pop("loop_recorded")["deadlines"] == len(rec) - 1     # real time: the recorded loop
+    assert "| loop_recorded.deadline_met_fraction |" in (out / "report.md").read_text()
     assert summary == live_ctc
     cmp_out = d / "cmp"
     capsys.readouterr()

@@ -14,7 +14,7 @@ from typing import Sequence
 
 from .figures import _plt, _save, figures
 from .reader import BagError, RunInfo, read_run
-from .summary import last_diagnostics, planned_crossings, run_parameters, run_summary
+from .summary import flat_items, last_diagnostics, planned_crossings, run_parameters, run_summary
 
 
 def _fmt(v) -> str:
@@ -44,7 +44,7 @@ def write_report(out: Path, bag: str, summary: dict, info: RunInfo, files: Seque
     for w in warnings(info):
         lines += [f"> **Bag {w.split(':', 1)[0]}**:{w.split(':', 1)[1]}", ""]
     lines += ["| metric | value |", "|---|---|"]
-    lines += [f"| {k} | {_fmt(v)} |" for k, v in summary.items()]
+    lines += [f"| {k} | {_fmt(v)} |" for k, v in flat_items(summary)]
     lines.append("")
     miss = {k: v for k, v in info.missing.items() if v}
     if miss or info.duplicates:
@@ -107,10 +107,11 @@ def compare(bags: Sequence[str | os.PathLike], out: str | os.PathLike, namespace
     axes[-1].set_xlabel("t [s]")
     _save(fig, out, "torques.png")
     summaries = [s for *_, s in runs]
-    keys = list(dict.fromkeys(k for s in summaries for k in s))
+    rows = [dict(flat_items(s)) for s in summaries]
+    keys = list(dict.fromkeys(k for r in rows for k in r))
     names = [r[0] for r in runs]
     lines = ["# Comparison", "", "| metric | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
-    lines += [f"| {k} | " + " | ".join(_fmt(s.get(k)) for s in summaries) + " |" for k in keys]
+    lines += [f"| {k} | " + " | ".join(_fmt(r.get(k)) for r in rows) + " |" for k in keys]
     lines += ["", "![torques](torques.png)", ""]
     (out / "compare.md").write_text("\n".join(lines))
     (out / "compare.json").write_text(json.dumps(dict(zip(names, summaries)), indent=2))

@@ -23,14 +23,8 @@ def print_summary(summary: dict, as_json: bool) -> None:
         print(json.dumps(summary, indent=2))
         return
 
-    def flat(d: dict, prefix: str = ""):
-        for key, value in d.items():
-            if isinstance(value, dict):
-                yield from flat(value, f"{prefix}{key}.")
-            else:
-                yield f"{prefix}{key}", value
-
-    rows = list(flat(summary))
+    from .summary import flat_items
+    rows = list(flat_items(summary))
     width = max(len(k) for k, _ in rows)
     for key, value in rows:
         text = f"{value:.6g}" if isinstance(value, float) else str(value)
@@ -82,10 +76,12 @@ def cmd_compare(args) -> int:
         summaries = compare(args.bags, args.out, args.namespace)
     except _errors() as exc:
         return _error("compare", exc)
-    keys = list(summaries[0])
+    from .summary import flat_items
+    rows = [dict(flat_items(s)) for s in summaries]
+    keys = list(dict.fromkeys(k for r in rows for k in r))
     width = max(len(k) for k in keys)
     for k in keys:
-        vals = "  ".join(f"{s.get(k):.6g}" if isinstance(s.get(k), float) else str(s.get(k)) for s in summaries)
+        vals = "  ".join(f"{r.get(k):.6g}" if isinstance(r.get(k), float) else str(r.get(k)) for r in rows)
         print(f"{k:<{width}}  {vals}")
     print(f"wrote {args.out}/compare.md, compare.json, torques.png")
     return 0
@@ -144,6 +140,7 @@ def cmd_recover(args) -> int:
 def cmd_info(args) -> int:
     try:
         from .reader import read_bag
+        from .writer import WRITER_METADATA
         bag = read_bag(args.bag, keep_messages=False)
     except _errors() as exc:
         return _error("bag info", exc)
@@ -155,6 +152,7 @@ def cmd_info(args) -> int:
     if not r.complete:
         print(f"unread: {r.unread_bytes} bytes, {r.unread_s:.3f} s announced by a cut chunk "
               f"({r.partial_chunk_messages} messages recovered from it)")
+    print(f"log times: {bag.metadata.get(WRITER_METADATA, {}).get('log_time', 'wall')} clock")
     for t, d in sorted(bag.topics.items()):
         print(f"  {t:<24} {d.type:<36} {d.count}" + (f" ({d.rejected} rejected)" if d.rejected else ""))
     for name, meta in bag.metadata.items():

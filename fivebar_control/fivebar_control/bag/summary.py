@@ -152,6 +152,15 @@ def last_diagnostics(diagnostics) -> dict:
             for st in diagnostics[-1][1] for k, v in st["values"].items()}
 
 
+def flat_items(summary: dict, prefix: str = ""):
+    """(key, value) of a summary, nested mappings as ``key.sub``."""
+    for key, value in summary.items():
+        if isinstance(value, dict):
+            yield from flat_items(value, f"{prefix}{key}.")
+        else:
+            yield f"{prefix}{key}", value
+
+
 def run_summary(record: RunRecord, info: RunInfo, params: FiveBarParameters | None = None) -> dict:
     """The live (`fivebar cell`) summary's dict for a bag: {"scenario", "mode", **summarize(...)},
     then the loop statistics for a real-time bag."""
