@@ -169,9 +169,13 @@ class Recorder(Node):
         return topic
 
     # ---- the writer thread -------------------------------------------------------------------------
-    def _drain(self) -> None:
+    def _drain(self, yield_gil: bool = False) -> None:
+        """Write the queued messages; ``yield_gil``: let the executor's thread run after each one (a
+        thread holding the GIL keeps it up to the switch interval, 5 ms, otherwise)."""
         writer, queue, stamp_of, sim = self._writer, self._queue, cdr.source_stamp_ns, self.log_time == "sim"
         while queue:
+            if yield_gil:
+                time.sleep(0)
             topic, type_name, extra, data, now = queue.popleft()
             if now is None:                    # a registration: (topic, type, profiles, hash, None)
                 writer.add_topic(topic, type_name, qos_profiles=extra, topic_type_hash=data)
@@ -189,7 +193,7 @@ class Recorder(Node):
         while not self._closing:
             self._wake.wait(self._writer.flush_period_s / 4.0)
             self._wake.clear()
-            self._drain()
+            self._drain(yield_gil=True)
             self._writer.maybe_flush()
 
     def _on_change(self, name: str, value) -> None:
