@@ -157,7 +157,7 @@ class StepScheduler:
         self.stats = LoopStatistics(period_ns * 1e-9)
         self.refused = dict.fromkeys(self.REFUSALS, 0)
         self.steps = 0                  # periods integrated = index of the latest published sample
-        self.wall_origin_ns = 0         # wall time of sample 0
+        self.wall_origin_ns = 0         # wall time period 0 began (sample 0, or the real-time clock's start)
         self.last_tick_ns = 0
         self.sent: dict[int, tuple[int, int]] = {}     # array stamp -> (sample index, wall ns published)
         self.sent_order: collections.deque[int] = collections.deque()

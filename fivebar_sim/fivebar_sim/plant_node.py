@@ -58,7 +58,8 @@ PARAMETERS = (
     ParameterSpec("watchdog_periods", 20, "periods without a valid command before the torque is zeroed",
                   minimum=1, maximum=1_000_000),
     ParameterSpec("lockstep_wait_s", 0.5, "lock-step: wall time to wait for a command before the period "
-                  "counts as missed [s]", minimum=1e-4, maximum=3600.0),
+                  "counts as missed; real time: longest wait for the answer to sample 0 before the clock "
+                  "starts [s]", minimum=1e-4, maximum=3600.0),
     ParameterSpec("lockstep_poll_period_s", 0.01, "lock-step: how often an overdue command is checked [s]",
                   minimum=1e-4, maximum=10.0, read_only=True),
     ParameterSpec("max_catch_up_periods", 1000, "real time: most periods integrated in one tick after a stall",
@@ -79,6 +80,11 @@ PARAMETERS = (
     ParameterSpec("graph_check_period_s", 0.1, "how often the publishers of `command` are checked [s]",
                   minimum=1e-3, maximum=60.0, read_only=True),
     ParameterSpec("diagnostics_period_s", 1.0, "period of the diagnostics message [s]", minimum=0.01, maximum=60.0),
+    ParameterSpec("diagnostics_event_interval_s", 0.01, "shortest interval between diagnostics sent at once for "
+                  "a watchdog change or a lock-step miss [s]", minimum=0.0, maximum=60.0, read_only=True),
+    ParameterSpec("exit_after_finish_s", -1.0, "end the node this long after stop_time_s was reached [s] "
+                  "(-1: keep running); the launch file shuts down when the plant exits",
+                  minimum=-1.0, maximum=3600.0, read_only=True),
     *REALTIME_PARAMETERS,
 )
 
@@ -117,10 +123,13 @@ class PlantNode(Node):
         self.command_source = p["command_source"]
         self.foreign_publishers: list[str] = []
         self._command_publishers = 0    # publishers on `command` at the last check
+        self.event_interval_ns = int(p["diagnostics_event_interval_s"] * 1e9)
+        self._last_event_report_ns = -self.event_interval_ns
         self.started = False
         self.clock_started = False      # real time: the loop's wall clock runs
         self.finished = False
         self.finished_wall_ns = 0
+        self.exit_after_finish_s = p["exit_after_finish_s"]
         self.sample_stamp_ns = 0        # array_stamp() of the last published sample
         self.origin_ns = 0              # stamp of step 0
         self._matched_since = None
@@ -222,9 +231,9 @@ class PlantNode(Node):
                                         "periods, torque zeroed")
             else:
                 self.get_logger().info("watchdog: valid commands are back, fault cleared")
-            self.publish_diagnostics()
+            self._report_event()
         elif self.mode == "lockstep" and self.scheduler.stats.missed_deadlines != was_missed:
-            self.publish_diagnostics()      # a lock-step wait expired: say so now, not after the watchdog
+            self._report_event()            # a lock-step wait expired: say so now, not after the watchdog
         self.publish_sample()
         return True
 
@@ -279,6 +288,11 @@ class PlantNode(Node):
             self.publish_diagnostics()
 
     # ---- diagnostics ------------------------------------------------------------------------
+    def exit_due(self) -> bool:
+        """The run finished ``exit_after_finish_s`` ago: run_nodes ends the node (exit code 0)."""
+        return self.finished and self.exit_after_finish_s >= 0.0 and \
+            time.monotonic_ns() - self.finished_wall_ns >= self.exit_after_finish_s * 1e9
+
     def statistics(self) -> dict:
         end = self.finished_wall_ns or time.monotonic_ns()
         wall = (end - self.scheduler.wall_origin_ns) * 1e-9 if self.started else 0.0
@@ -287,6 +301,14 @@ class PlantNode(Node):
                 "foreign_command_publishers": ",".join(self.foreign_publishers),
                 "saturated_steps": self.plant.saturated_steps,
                 **{f"scheduling_{k}": v for k, v in self.scheduling.items()}}
+
+    def _report_event(self) -> None:
+        """Diagnostics now for a watchdog change or a lock-step miss, at most every
+        ``diagnostics_event_interval_s`` (a storm of faults would otherwise load every listener)."""
+        now = time.monotonic_ns()
+        if now - self._last_event_report_ns >= self.event_interval_ns:
+            self._last_event_report_ns = now
+            self.publish_diagnostics()
 
     def publish_diagnostics(self) -> None:
         if not self.context.ok():
@@ -313,7 +335,7 @@ class PlantNode(Node):
 
 
 def main(args=None) -> int:
-    return run_nodes([PlantNode], args)
+    return run_nodes([PlantNode], args, until=lambda nodes: nodes[0].exit_due())
 
 
 if __name__ == "__main__":
