@@ -190,11 +190,15 @@ class Recorder(Node):
             writer.write(topic, data, log, log if stamp is None else stamp)
 
     def _write_loop(self) -> None:
-        while not self._closing:
-            self._wake.wait(self._writer.flush_period_s / 4.0)
-            self._wake.clear()
-            self._drain(yield_gil=True)
-            self._writer.maybe_flush()
+        try:
+            while not self._closing:
+                self._wake.wait(self._writer.flush_period_s / 4.0)
+                self._wake.clear()
+                self._drain(yield_gil=True)
+                self._writer.maybe_flush()
+        except OSError as exc:   # a full or vanished disk: say so once, stop receiving
+            self._closing = True
+            self.get_logger().error(f"writing {self.path} failed ({exc}); recording stopped")
 
     def _on_change(self, name: str, value) -> None:
         if name == "flush_period_s":
