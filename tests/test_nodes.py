@@ -96,7 +96,8 @@ def test_garbage_commands_are_refused_and_never_applied(data):
         g.spin_for(0.05)
         assert all(e == (0.0, 0.0) for e in mon.efforts)          # nothing reached the actuators
         assert all(math.isfinite(v) for e in mon.efforts for v in e)
-        assert plant.plant.step_count > 0                          # and the plant kept running
+        assert g.spin_until(lambda: plant.plant.step_count > 10, 5.0)   # and the plant kept running
+        assert all(e == (0.0, 0.0) for e in mon.efforts)          # on zero torque
 
 
 def test_bad_parameters_are_refused_at_start_up():
