@@ -214,8 +214,12 @@ class Recorder(Node):
         self._closing = True
         self._wake.set()
         self._thread.join()
-        self._drain()
-        self._writer.finish()
+        try:
+            self._drain()
+            self._writer.finish()
+        except OSError as exc:
+            print(f"[recorder] finishing {self.path} failed ({exc})", file=sys.stderr)
+            return
         total = sum(self._writer.message_counts.values())
         text = f"wrote {total} messages to {self.path}"
         if self.context.ok():
