@@ -73,6 +73,13 @@ services:
               "--ros-args", "-r", "__node:=vc_controller", "--params-file", "/opt/fivebar_ws/params/${FIVEBAR_SCENARIO:-paper}-${FIVEBAR_MODE:-lockstep}.yaml",
               "-p", "use_sim_time:=${FIVEBAR_USE_SIM_TIME:-true}"]
 
+  # draws the mechanism on `mechanism` (MarkerArray); it only listens, at normal priority
+  mechanism_publisher:
+    <<: [*cell, *restart]
+    command: ["ros2", "run", "fivebar_control", "mechanism_publisher",
+              "--ros-args", "-r", "__node:=mechanism_publisher", "--params-file", "/opt/fivebar_ws/params/${FIVEBAR_SCENARIO:-paper}-${FIVEBAR_MODE:-lockstep}.yaml",
+              "-p", "use_sim_time:=${FIVEBAR_USE_SIM_TIME:-true}"]
+
   recorder:
     <<: *cell
     command: ["ros2", "run", "fivebar_control", "recorder",

@@ -32,7 +32,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray
 
-from .dynamics import BACKENDS
+from .dynamics import BACKENDS, DEFAULT_BACKEND
 from .loop import MODES, PIPELINE_PERIODS, StepScheduler
 from .parameters import ParameterError, load_parameters
 from .plant import FiveBarPlant
@@ -45,7 +45,7 @@ PARAMETERS = (
                   choices=MODES, read_only=True),
     ParameterSpec.from_rule(rules.CONTROL_PERIOD_S, 1e-3, read_only=True),
     ParameterSpec.from_rule(rules.SUBSTEPS, 2, read_only=True),
-    ParameterSpec("backend", "pinocchio", "closed-chain dynamics formulation", choices=tuple(BACKENDS),
+    ParameterSpec("backend", DEFAULT_BACKEND, "closed-chain dynamics formulation", choices=tuple(BACKENDS),
                   read_only=True),
     ParameterSpec("parameter_file", "", "parameter YAML of the plant truth ('' = the nominal file)",
                   read_only=True),
@@ -204,7 +204,7 @@ class PlantNode(Node):
         joints, imu = self.plant.measure()
         stamp = self.origin_ns + self.plant.step_count * self.dt_ns
         if self.pub_clock is not None:
-            self.pub_clock.publish(Clock(clock=ns_to_time(stamp)))
+            self.pub_clock.publish(wire.encode_clock(stamp))
         self.sample_stamp_ns = array_stamp(stamp)
         self.scheduler.published(self.sample_stamp_ns, time.monotonic_ns())
         self.pub_joints.publish(wire.encode_joint_state(stamp, joints.position, joints.velocity, joints.effort))
