@@ -1,6 +1,7 @@
 """The whole cell on a real ROS 2 graph: lock-step equals headless, multi-process, real time, the bag."""
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -115,3 +116,22 @@ def test_realtime_cell_runs_on_the_wall_clock(tmp_path):
     assert stamps[-1] - stamps[0] == round(load_scenario(str(spec)).duration_s * 1e3) * 1_000_000, context
     assert run.summary["periods"] == len(stamps), context
     assert run.summary["max_abs_torque_Nm"] > 0.0, context
+
+
+def test_cell_controller_override_keeps_the_scenario(tmp_path, monkeypatch, capfd):
+    """`fivebar cell --controller ctc` used to re-dump the scenario to a temporary file: its relative
+    `parameters:` path broke and its name became tmpXXXX. Now the loaded scenario itself is run."""
+    from fivebar_control import cli
+    from fivebar_sim.parameters import nominal_parameter_path
+    (tmp_path / "robot.yaml").write_text(nominal_parameter_path().read_text())
+    spec = tmp_path / "relative.yaml"
+    spec.write_text(yaml.safe_dump({"waypoints": [[0.0, 0.15], [0.0, 0.12]], "segment_duration_s": 0.2,
+                                    "controller": "multi", "hold_s": 0.05, "parameters": "robot.yaml"}))
+    monkeypatch.chdir(tmp_path.parent)              # not the scenario's folder: the path is relative to the file
+    bag = tmp_path / "ctc.mcap"
+    assert cli.main(["cell", "--scenario", str(spec.relative_to(tmp_path.parent)), "--controller", "ctc",
+                     "--bag", str(bag), "--json"]) == 0
+    summary = json.loads(capfd.readouterr().out)
+    assert summary["scenario"] == "relative" and summary["controller"] == "ctc"
+    assert summary["vc_active_fraction"] == 0.0 and summary["success"] is True
+    assert bag.exists()
