@@ -30,21 +30,11 @@ os.environ.setdefault("ROS_DOMAIN_ID", "68")
 sys.path.insert(0, str(Path(__file__).parent))
 
 import raw_chain  # noqa: E402
-import yaml  # noqa: E402
+from bench_cell import scenario_file  # noqa: E402
 
 from fivebar_control.cell import run_cell  # noqa: E402
 
 LAYOUTS = (("one process", False), ("one process per node", True))
-
-
-def scenario_file(directory: Path, seconds: float) -> Path:
-    """The paper's A-B shuttle repeated to last about ``seconds`` of plant time."""
-    n = max(2, int(seconds / 0.4))
-    waypoints = [[0.0, 0.15] if i % 2 == 0 else [0.0, 0.035] for i in range(n + 1)]
-    path = directory / "bench.yaml"
-    path.write_text(yaml.safe_dump({"name": "bench", "waypoints": waypoints, "segment_duration_s": 0.4,
-                                    "controller": "multi", "hold_s": 0.1}))
-    return path
 
 
 def _busy(until: float) -> None:
