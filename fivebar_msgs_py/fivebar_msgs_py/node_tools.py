@@ -49,10 +49,11 @@ class ParameterSpec:
     rule: Rule | None = None
 
     @classmethod
-    def from_rule(cls, rule: Rule, default: Any, name: str | None = None, **kwargs) -> "ParameterSpec":
+    def from_rule(cls, rule: Rule, default: Any, name: str | None = None, description: str | None = None,
+                  **kwargs) -> "ParameterSpec":
         """The parameter ``name`` (default: the rule's key) of a quantity, bounded by its rule."""
-        return cls(name or rule.key, int(default) if rule.integer else float(default), rule.description,
-                   minimum=rule.minimum, maximum=rule.maximum, rule=rule, **kwargs)
+        return cls(name or rule.key, int(default) if rule.integer else float(default),
+                   description or rule.description, minimum=rule.minimum, maximum=rule.maximum, rule=rule, **kwargs)
 
     def problem(self, value: Any) -> str | None:
         """Why ``value`` is refused, or None."""

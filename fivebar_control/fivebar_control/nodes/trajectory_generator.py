@@ -46,8 +46,10 @@ PARAMETERS = (
     ParameterSpec("segment_duration_s", _DEFAULTS["segment_duration_s"],
                   "duration of each segment of `waypoints` [s]: one value for all, or one per segment",
                   read_only=True),
-    ParameterSpec.from_rule(rules.SEGMENT_DURATION_S, 0.4, "goal_segment_duration_s"),
-    ParameterSpec.from_rule(rules.EPSILON, _DEFAULTS["epsilon"]),
+    ParameterSpec.from_rule(rules.SEGMENT_DURATION_S, 0.4, "goal_segment_duration_s",
+                            "duration of a segment planned to a run-time goal [s]"),
+    ParameterSpec.from_rule(rules.EPSILON, _DEFAULTS["epsilon"], description="the supervisor's eps (eq. 47): "
+                            "goals at rest in its VC band, 1/cond(A) < 2 eps + margin, are refused"),
     ParameterSpec.from_rule(rules.CONTROL_PERIOD_S, 1e-3, read_only=True),
     ParameterSpec.from_rule(rules.STOP_TIME_S, 0.0, read_only=True),
 ) + MODEL_PARAMETERS
