@@ -122,8 +122,11 @@ def test_cli_errors_are_one_line_exit_2(runs, tmp_path, capsys):
              (["compare", str(d / "multi.mcap")], "fivebar compare: error: compare needs at least two bags"),
              (["bag", "recover", str(tmp_path / "missing.mcap"), str(tmp_path / "o.mcap")],
               "fivebar bag recover: error: .*no such file"),
-             (["replay", str(tmp_path / "junk.mcap")], "fivebar replay: error: .*not an MCAP file")]
+             (["replay", str(tmp_path / "junk.mcap")], "fivebar replay: error: .*not an MCAP file"),
+             (["bag", "info", str(tmp_path / "fifo.mcap")], "fivebar bag info: error: .*not a regular file")]
+    import os
     import re
+    os.mkfifo(tmp_path / "fifo.mcap")          # opening it would block
     for argv, pattern in cases:
         capsys.readouterr()
         assert cli.main(argv) == 2, argv

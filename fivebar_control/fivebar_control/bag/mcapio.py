@@ -268,6 +268,8 @@ class McapScanner:
         self.library = ""
         self.report = ScanReport()
         self.verify_crc = verify_crc
+        if not os.path.isfile(self.path):   # a FIFO or a device would block or never end
+            raise McapFormatError(f"{self.path}: not a regular file")
         self._f: BinaryIO = open(self.path, "rb")
         try:
             self.report.file_size = os.fstat(self._f.fileno()).st_size
