@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fivebar_msgs_py import layout
 from fivebar_sim.kinematics import FiveBarKinematics
 from fivebar_sim.parameters import FiveBarParameters
 
@@ -125,7 +126,8 @@ def conditioning_figure(record: RunRecord, t: np.ndarray, info: RunInfo, params:
 def assembly_mode_figure(record: RunRecord, t: np.ndarray):
     fig, ax = _plt().subplots(figsize=(8, 2.8))
     ax.step(t, assembly_modes(record.joint_position), where="post", lw=1.0, label="assembly mode")
-    ax.plot(t, np.sin(record.joint_position[:, 4]), lw=0.6, alpha=0.6, label="sin q13")
+    q13 = record.joint_position[:, layout.JOINT_NAMES.index("q13")]
+    ax.plot(t, np.sin(q13), lw=0.6, alpha=0.6, label="sin q13")
     ax.set(xlabel="t [s]", ylim=(-1.3, 1.3), title="Assembly mode")
     ax.legend(fontsize=8)
     return fig

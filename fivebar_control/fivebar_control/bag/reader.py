@@ -341,7 +341,7 @@ def read_run(path: str | os.PathLike, namespace: str | None = None) -> tuple[Run
     des = desired.held(DESIRED, np.nan)
     record = RunRecord(
         time_s=stamps / 1e9, joint_position=joints["position"], joint_velocity=joints["velocity"],
-        applied_torque=np.ascontiguousarray(joints["effort"][:, :2]),
+        applied_torque=np.ascontiguousarray(joints["effort"][:, :len(TORQUE)]),   # the actuated joints come first
         command=np.ascontiguousarray(command.held(TORQUE, 0.0)), imu_acceleration=np.ascontiguousarray(acc),
         desired_position=np.ascontiguousarray(des[:, 0:2]), desired_velocity=np.ascontiguousarray(des[:, 2:4]),
         desired_acceleration=np.ascontiguousarray(des[:, 4:6]),
