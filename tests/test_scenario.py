@@ -13,6 +13,7 @@ from fivebar_control.headless import simulate
 from fivebar_control.metrics import FINAL_ERROR_LIMIT_M
 from fivebar_control.scenario import ScenarioError, load_scenario, scenario_from_mapping
 from fivebar_control.trajectory import PAPER_SEQUENCE, PAPER_WAYPOINTS, TrajectoryError, QuinticTrajectory
+from fivebar_sim.dynamics import DEFAULT_BACKEND
 from fivebar_sim.parameters import FiveBarParameters, ParameterError, load_parameters, nominal_parameter_path
 
 SUMMARY_KEYS = {"scenario", "controller", "duration_s", "periods", "crossings_planned", "crossings_done",
@@ -107,7 +108,7 @@ def base_mapping(**extra):
 
 def test_a_valid_minimal_scenario_builds_and_runs():
     s = scenario_from_mapping(base_mapping())
-    assert s.planned_crossings() == 1 and s.backend == "pinocchio"
+    assert s.planned_crossings() == 1 and s.backend == DEFAULT_BACKEND
     _, down = simulate(s)
     assert down["crossings_planned"] == down["crossings_done"] == 1 and down["success"] is True
     # the same segment without a crossing: stop above the locus

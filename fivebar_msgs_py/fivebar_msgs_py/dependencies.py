@@ -40,6 +40,7 @@ ROSDEP_KEYS = {
     "pinocchio": "pinocchio",
     # system Python packages (rosdep/python.yaml)
     "numpy": "python3-numpy",
+    "numba": "python3-numba",
     "scipy": "python3-scipy",
     "yaml": "python3-yaml",
     "matplotlib": "python3-matplotlib",

@@ -17,7 +17,6 @@ import time
 from typing import Any, Callable, Iterable, Sequence
 
 import rclpy
-import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
@@ -29,6 +28,7 @@ from rclpy.subscription import Subscription
 from . import layout, qos
 from .realtime import MAX_PRIORITY, SchedulingError, apply_scheduling, request_from_ros_args
 from .rules import Rule
+from .yamlfile import YamlInputError, parse_yaml
 
 EXECUTORS = ("events", "single")
 
@@ -94,9 +94,9 @@ def yaml_mapping_problem(text: str) -> str | None:
     if not text:
         return None
     try:
-        value = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        return f"not valid YAML: {exc}"
+        value = parse_yaml(text, "value")       # the cell's YAML rules: no duplicate keys, no aliases
+    except YamlInputError as exc:
+        return str(exc)
     return None if isinstance(value, dict) else "must be a YAML mapping (key: value)"
 
 

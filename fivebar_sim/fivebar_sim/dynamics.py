@@ -10,9 +10,10 @@ Two independent formulations of the same mechanism (the plant's default is :data
   by ``constraintDynamics`` (proximal KKT; mu > 0 because the z row of a 3D point constraint is empty
   in a planar mechanism).
 * :class:`RedundantKKTFiveBar` -- a hand KKT system in (q11, q21, x, y) with constant diagonal mass and
-  the two loop constraints of eq. 1, solved in plain floats by its 2x2 Schur complement; several times
-  faster than the Pinocchio call through Python (bench/bench_core.py), held against Pinocchio by the tests
-  (accelerations to 1e-12 relative, integrated trajectories through a crossing to 1e-7 rad).
+  the two loop constraints of eq. 1, solved in plain floats by its 2x2 Schur complement, a control period
+  per compiled call (fivebar_sim.kkt_kernels, numba); several times faster than the Pinocchio call
+  through Python (bench/bench_core.py), held against Pinocchio by the tests (accelerations to 1e-12
+  relative, integrated trajectories through a crossing to 1e-7 rad).
 
 In both, the loop-closure Jacobian keeps full rank at a Type 2 singularity (only its block A does not),
 so the constrained accelerations stay bounded there. Drift is controlled by projecting positions and
@@ -25,6 +26,7 @@ import math
 import numpy as np
 import pinocchio as pin
 
+from . import kkt_kernels
 from .kinematics import FiveBarKinematics
 from .parameters import FiveBarParameters
 
@@ -45,6 +47,14 @@ class FiveBarDynamicsBase:
     def net_actuator_torque(self, tau: tuple[float, float], qd11: float, qd21: float) -> tuple[float, float]:
         f1, f2 = self.friction_torque(qd11, qd21)
         return tau[0] - f1, tau[1] - f2
+
+    def advance(self, y, tau: tuple[float, float], h: float, substeps: int) -> tuple[tuple, tuple]:
+        """One control period: ``substeps`` RK4 steps of h [s] under the held torque, the projection, and
+        the acceleration at the end of the period. Returns (y, acceleration)."""
+        for _ in range(substeps):
+            y = rk4_step(self, y, tau, h)
+        y = self.project(y)
+        return y, self.acceleration(y, tau)
 
     def project(self, y) -> tuple:
         """Drift control: a Gauss-Newton step of the positions onto phi = 0, then the velocities onto
@@ -69,13 +79,7 @@ def _min_norm_multipliers(g0, g1, r0: float, r1: float) -> tuple[float, float]:
     s00 = g0[0] * g0[0] + g0[1] * g0[1] + g0[2] * g0[2] + g0[3] * g0[3]
     s01 = g0[0] * g1[0] + g0[1] * g1[1] + g0[2] * g1[2] + g0[3] * g1[3]
     s11 = g1[0] * g1[0] + g1[1] * g1[1] + g1[2] * g1[2] + g1[3] * g1[3]
-    return _solve_symmetric_2x2(s00, s01, s11, r0, r1)
-
-
-def _solve_symmetric_2x2(s00: float, s01: float, s11: float, r0: float, r1: float) -> tuple[float, float]:
-    """[[s00, s01], [s01, s11]]^-1 (r0, r1) by Cramer's rule."""
-    det = s00 * s11 - s01 * s01
-    return (s11 * r0 - s01 * r1) / det, (-s01 * r0 + s00 * r1) / det
+    return kkt_kernels.solve_symmetric_2x2(s00, s01, s11, r0, r1)
 
 
 class PinocchioFiveBar(FiveBarDynamicsBase):
@@ -169,30 +173,18 @@ class RedundantKKTFiveBar(FiveBarDynamicsBase):
         q11, q21 = self.kin.inverse_kinematics(x, y)
         A, B = self.kin.constraint_matrices(x, y, q11, q21)
         qd = -np.linalg.solve(B, A @ np.array([xd, yd]))
-        return (q11, q21, x, y, float(qd[0]), float(qd[1]), xd, yd)
+        return (q11, q21, float(x), float(y), float(qd[0]), float(qd[1]), float(xd), float(yd))
 
     def __init__(self, params: FiveBarParameters):
         super().__init__(params)
-        self._terms = self.kin.constraint_terms
-        self._inv_mass = (1.0 / self.ZZ1, 1.0 / self.ZZ2, 1.0 / self.m)
+        self._k = kkt_kernels.model_constants(params, self.kin._base1x, self.kin._base2x)
+
+    def advance(self, y, tau: tuple[float, float], h: float, substeps: int) -> tuple[tuple, tuple]:
+        """The base class's period in one compiled call (kkt_kernels.period, the same arithmetic)."""
+        return kkt_kernels.period(self._k, y, tau[0], tau[1], h, substeps)
 
     def acceleration(self, y, tau: tuple[float, float]) -> tuple[float, float, float, float]:
-        q11, q21, px, py, qd11, qd21, vx, vy = y
-        f1, f2 = self.friction_torque(qd11, qd21)
-        t1, t2 = tau[0] - f1, tau[1] - f2
-        iz1, iz2, im = self._inv_mass
-        r1x, r1y, r2x, r2y, b1, b2, c1, c2 = self._terms(px, py, q11, q21, vx, vy, qd11, qd21)   # eq. 1
-        # Schur complement S = Phi M^-1 Phi^T, Phi = [B A];  S lambda = -bias - Phi M^-1 F
-        s00 = (r1x * r1x + r1y * r1y) * im + b1 * b1 * iz1
-        s01 = (r1x * r2x + r1y * r2y) * im
-        s11 = (r2x * r2x + r2y * r2y) * im + b2 * b2 * iz2
-        g0 = -c1 - b1 * t1 * iz1
-        g1 = -c2 - b2 * t2 * iz2
-        det = s00 * s11 - s01 * s01                                   # (inline: the hot path)
-        lam1 = (s11 * g0 - s01 * g1) / det
-        lam2 = (-s01 * g0 + s00 * g1) / det
-        return ((t1 + b1 * lam1) * iz1, (t2 + b2 * lam2) * iz2,
-                (r1x * lam1 + r2x * lam2) * im, (r1y * lam1 + r2y * lam2) * im)
+        return kkt_kernels.acceleration(self._k, _floats(y), float(tau[0]), float(tau[1]))
 
     def constraint_residual(self, z) -> tuple[float, float]:
         """phi_i = (|x - A_i2|^2 - l^2) / 2 [m^2]."""
@@ -203,23 +195,12 @@ class RedundantKKTFiveBar(FiveBarDynamicsBase):
 
     def constraint_jacobian(self, z):
         """[B A] (eq. 1) as two rows over (q11, q21, x, y)."""
-        r1x, r1y, r2x, r2y, b1, b2, _, _ = self._terms(z[2], z[3], z[0], z[1])
+        r1x, r1y, r2x, r2y, b1, b2, _, _ = self.kin.constraint_terms(z[2], z[3], z[0], z[1])
         return ((b1, 0.0, r1x, r1y), (0.0, b2, r2x, r2y))
 
     def project(self, y) -> tuple:
-        """The base class's min-norm projection, written for the sparsity of [B A]: G G^T =
-        [[b1^2 + |r1|^2, r1.r2], [r1.r2, b2^2 + |r2|^2]] with r_i = x - A_i2 (the rows of A)."""
-        q11, q21, px, py, qd11, qd21, vx, vy = y
-        r1x, r1y, r2x, r2y, b1, b2, _, _ = self._terms(px, py, q11, q21)
-        l2 = self.kin.l * self.kin.l
-        p0, p1 = 0.5 * (r1x * r1x + r1y * r1y - l2), 0.5 * (r2x * r2x + r2y * r2y - l2)
-        m0, m1 = _sparse_multipliers(r1x, r1y, r2x, r2y, b1, b2, p0, p1)
-        q11, q21 = q11 - b1 * m0, q21 - b2 * m1
-        px, py = px - r1x * m0 - r2x * m1, py - r1y * m0 - r2y * m1
-        r1x, r1y, r2x, r2y, b1, b2, _, _ = self._terms(px, py, q11, q21)
-        m0, m1 = _sparse_multipliers(r1x, r1y, r2x, r2y, b1, b2, b1 * qd11 + r1x * vx + r1y * vy,
-                                     b2 * qd21 + r2x * vx + r2y * vy)
-        return (q11, q21, px, py, qd11 - b1 * m0, qd21 - b2 * m1, vx - r1x * m0 - r2x * m1, vy - r1y * m0 - r2y * m1)
+        """The base class's min-norm projection, written for the sparsity of [B A] (kkt_kernels.project)."""
+        return kkt_kernels.project(self._k, _floats(y))
 
     def loop_closure_error(self, y) -> float:
         """Largest | |x - A_i2| - l | [m]."""
@@ -242,12 +223,9 @@ class RedundantKKTFiveBar(FiveBarDynamicsBase):
                 (px, py), (vx, vy), (ydd[2], ydd[3]))
 
 
-def _sparse_multipliers(r1x, r1y, r2x, r2y, b1, b2, p0, p1) -> tuple[float, float]:
-    """(G G^T)^-1 p for G = [[b1, 0, r1x, r1y], [0, b2, r2x, r2y]]."""
-    s00 = b1 * b1 + r1x * r1x + r1y * r1y
-    s01 = r1x * r2x + r1y * r2y
-    s11 = b2 * b2 + r2x * r2x + r2y * r2y
-    return _solve_symmetric_2x2(s00, s01, s11, p0, p1)
+def _floats(y) -> tuple:
+    """A state (any sequence of 8 numbers) as the tuple of floats the compiled kernels take."""
+    return tuple(float(v) for v in y)
 
 
 BACKENDS = {PinocchioFiveBar.name: PinocchioFiveBar, RedundantKKTFiveBar.name: RedundantKKTFiveBar}

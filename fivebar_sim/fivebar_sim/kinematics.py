@@ -7,7 +7,7 @@ so beta = q11 + q12 + q13 = q21 + q22.
 
 Loop closure phi_i = (|x - A_i2(q_i1)|^2 - l^2) / 2 = 0 gives eq. 1, A xd + B qd = 0, with
 A = [(x - A12)^T; (x - A22)^T] and B = diag(-(x - A_i2) . dA_i2/dq_i1) = diag(-l^2 sin q_i2); the one
-place these are computed is :meth:`FiveBarKinematics.constraint_terms` (floats or arrays of samples).
+place these are computed is :func:`loop_constraint_terms` (floats, arrays of samples, compiled plant).
 Type 2 (A singular) <=> sin q13 = 0: the distal links are aligned. Type 1 (B singular) <=> sin q_i2 = 0.
 """
 from __future__ import annotations
@@ -32,6 +32,19 @@ def wrap_angle(angle: float) -> float:
     if -math.pi < angle <= math.pi:
         return angle
     return math.atan2(math.sin(angle), math.cos(angle))
+
+
+def loop_constraint_terms(l, base1x, base2x, x, y, c1, s1, c2, s2, xd, yd, qd11, qd21) -> tuple:
+    """Eq. 1 terms (a11, a12, a21, a22, b1, b2, c1, c2) from cos/sin of q11, q21 (c1, s1, c2, s2): plain
+    arithmetic, so one formula serves floats, numpy arrays and the compiled plant (fivebar_sim.kkt_kernels)."""
+    r1x, r1y = x - base1x - l * c1, y - l * s1   # x - A12
+    r2x, r2y = x - base2x - l * c2, y - l * s2   # x - A22
+    # d/dt[(x - P) . (xd - Pd)] - (x - P) . (xdd - P' qdd) = |xd - Pd|^2 - (x - P) . P'' qd^2
+    v1x, v1y = xd + l * s1 * qd11, yd - l * c1 * qd11      # xd - d(A12)/dt
+    v2x, v2y = xd + l * s2 * qd21, yd - l * c2 * qd21
+    return (r1x, r1y, r2x, r2y, -l * (r1y * c1 - r1x * s1), -l * (r2y * c2 - r2x * s2),
+            v1x * v1x + v1y * v1y + l * (r1x * c1 + r1y * s1) * qd11 * qd11,
+            v2x * v2x + v2y * v2y + l * (r2x * c2 + r2y * s2) * qd21 * qd21)
 
 
 class FiveBarKinematics:
@@ -121,16 +134,8 @@ class FiveBarKinematics:
         A = [(x - A12)^T; (x - A22)^T] [m], B = diag(b1, b2) [m^2/rad] and the bias c = Adot xd + Bdot qd
         [m^2/s^2] of A xdd + B qdd + c = 0. Floats, or numpy arrays of samples (then vectorised)."""
         trig = _TRIG[type(q11) is np.ndarray]
-        l, cos, sin = self.l, trig.cos, trig.sin
-        c1, s1, c2, s2 = cos(q11), sin(q11), cos(q21), sin(q21)
-        r1x, r1y = x - self._base1x - l * c1, y - l * s1   # x - A12
-        r2x, r2y = x - self._base2x - l * c2, y - l * s2   # x - A22
-        # d/dt[(x - P) . (xd - Pd)] - (x - P) . (xdd - P' qdd) = |xd - Pd|^2 - (x - P) . P'' qd^2
-        v1x, v1y = xd + l * s1 * qd11, yd - l * c1 * qd11      # xd - d(A12)/dt
-        v2x, v2y = xd + l * s2 * qd21, yd - l * c2 * qd21
-        return (r1x, r1y, r2x, r2y, -l * (r1y * c1 - r1x * s1), -l * (r2y * c2 - r2x * s2),
-                v1x * v1x + v1y * v1y + l * (r1x * c1 + r1y * s1) * qd11 * qd11,
-                v2x * v2x + v2y * v2y + l * (r2x * c2 + r2y * s2) * qd21 * qd21)
+        return loop_constraint_terms(self.l, self._base1x, self._base2x, x, y, trig.cos(q11), trig.sin(q11),
+                                     trig.cos(q21), trig.sin(q21), xd, yd, qd11, qd21)
 
     def constraint_matrices(self, x: float, y: float, q11: float, q21: float) -> tuple[np.ndarray, np.ndarray]:
         """A and B of eq. 1 (A xd + B qd = 0) as 2x2 arrays [m], [m^2/rad]."""

@@ -245,7 +245,14 @@ class FiveBarParameters:
         """Actuator friction f of eq. 37 [N m]: viscous + smoothed Coulomb (tanh, see paper-notes)."""
         vs = self.coulomb_velocity_scale_rad_s
         fv, fc = self.viscous_friction_Nms_per_rad, self.coulomb_friction_Nm
-        return (fv[0] * qd1 + fc[0] * math.tanh(qd1 / vs), fv[1] * qd2 + fc[1] * math.tanh(qd2 / vs))
+        return actuator_friction(fv[0], fc[0], vs, qd1), actuator_friction(fv[1], fc[1], vs, qd2)
+
+
+def actuator_friction(viscous_Nms_per_rad: float, coulomb_Nm: float, velocity_scale_rad_s: float,
+                      qd: float) -> float:
+    """f of eq. 37 for one actuator [N m]: viscous + Coulomb smoothed by tanh(qd / scale) (paper-notes);
+    plain arithmetic, also compiled by the plant (fivebar_sim.kkt_kernels)."""
+    return viscous_Nms_per_rad * qd + coulomb_Nm * math.tanh(qd / velocity_scale_rad_s)
 
 
 NOMINAL_PARAMETER_FILE = "dextar_nominal.yaml"

@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from .dynamics import DEFAULT_BACKEND, make_dynamics, rk4_step
+from .dynamics import DEFAULT_BACKEND, make_dynamics
 from .kinematics import assembly_mode, wrap_angle
 from .parameters import FiveBarParameters
 
@@ -137,15 +137,10 @@ class FiveBarPlant:
         if noise_std[0] > 0.0 or noise_std[1] > 0.0:
             n1, n2 = self.drive_noise.draw(1.0, 2)
             tau = self.saturate((tau[0] + noise_std[0] * n1, tau[1] + noise_std[1] * n2))[0]
-        h = self.dt / self.substeps
-        y = self.y
-        for _ in range(self.substeps):
-            y = rk4_step(self.dyn, y, tau, h)
-        self.y = y = self.dyn.project(y)
+        # RK4 substeps, projection, and the acceleration at the end of the period under the held torque
+        self.y, self._ydd = self.dyn.advance(self.y, tau, self.dt / self.substeps, self.substeps)
         self.applied = tau
         self.step_count += 1
-        # acceleration at the end of the period, under the torque that was held during it
-        self._ydd = self.dyn.acceleration(y, tau)
 
     def truth(self) -> PlantTruth:
         pos, vel, x, xd, xdd = self.dyn.joints(self.y, self._ydd)

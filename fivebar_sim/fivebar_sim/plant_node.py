@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import time
 
-import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from fivebar_msgs_py import layout, qos, rules, wire
 from fivebar_msgs_py.convert import MessageError, command_fields, imu_msg, ns_to_time
@@ -27,6 +26,7 @@ from fivebar_msgs_py.layout import array_stamp
 from fivebar_msgs_py.node_tools import (REALTIME_PARAMETERS, InputGuard, ParameterRefused, ParameterSpec,
                                         declare_parameters, run_nodes, yaml_mapping_problem)
 from fivebar_msgs_py.realtime import granted_scheduling
+from fivebar_msgs_py.yamlfile import parse_yaml
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
@@ -100,7 +100,8 @@ class PlantNode(Node):
         p = declare_parameters(self, PARAMETERS, on_change=self._parameter_changed)
         self.mode = p["mode"]
         try:
-            overrides = yaml.safe_load(p["plant_overrides_yaml"]) if p["plant_overrides_yaml"] else None
+            text = p["plant_overrides_yaml"]
+            overrides = parse_yaml(text, "plant_overrides_yaml") if text else None
             self.params = load_parameters(p["parameter_file"] or None, overrides)
             self.plant = FiveBarPlant(self.params, (p["start_x_m"], p["start_y_m"]),
                                       control_period_s=p["control_period_s"], substeps=p["substeps"],

@@ -1,0 +1,80 @@
+"""The compiled KKT plant (fivebar_sim.kkt_kernels, numba) against the same arithmetic run by Python.
+
+Held bit for bit: the compiled period equals the generic Python period (dynamics.rk4_step, projection,
+acceleration) and the whole plant equals the uncompiled fallback that runs when numba is missing.
+The KKT formulation itself is held against Pinocchio in tests/test_dynamics.py."""
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from fivebar_sim import kkt_kernels
+from fivebar_sim.dynamics import FiveBarDynamicsBase, RedundantKKTFiveBar
+from fivebar_sim.kinematics import assembly_mode
+from fivebar_sim.parameters import load_parameters
+
+pytest.importorskip("numba")
+
+#: a driven plant through the Type 2 locus, with Coulomb and unmodelled friction (every term of eq. 37)
+DRIVEN_PLANT = """
+import json, math, sys, warnings
+warnings.simplefilter("always")
+with warnings.catch_warnings(record=True) as caught:
+    from fivebar_sim import kkt_kernels
+    from fivebar_sim.parameters import load_parameters
+    from fivebar_sim.plant import FiveBarPlant
+params = load_parameters(overrides={"dynamics": {"unmodelled_viscous_friction_Nms_per_rad": [0.01, 0.02],
+                                                 "unmodelled_coulomb_friction_Nm": [0.02, 0.01]}})
+plant = FiveBarPlant(params, (0.0, 0.095), backend="kkt", start_velocity_mps=(0.0, -0.5))
+modes = set()
+for k in range(300):
+    plant.step((0.3 * math.sin(0.01 * k), -0.2 * math.cos(0.013 * k)))
+    truth = plant.truth()
+    modes.add(truth.assembly_mode)
+values = [*truth.joint_position, *truth.joint_velocity, *truth.platform_position, *truth.platform_acceleration]
+json.dump({"compiled": kkt_kernels.COMPILED, "modes": sorted(modes), "state": [v.hex() for v in values],
+           "warnings": [str(w.message) for w in caught if "numba" in str(w.message)]}, sys.stdout)
+"""
+
+
+def run_driven_plant(without_numba: bool, env=None) -> dict:
+    prefix = 'import sys; sys.modules["numba"] = None\n' if without_numba else ""
+    out = subprocess.run([sys.executable, "-c", prefix + DRIVEN_PLANT], capture_output=True, text=True,
+                         timeout=120, env=env, check=True)
+    return json.loads(out.stdout)
+
+
+def test_compiled_plant_equals_the_uncompiled_fallback_bit_for_bit_through_a_crossing():
+    compiled, fallback = run_driven_plant(False), run_driven_plant(True)
+    assert compiled["compiled"] and not fallback["compiled"]
+    assert len(compiled["modes"]) == 2           # the run crossed the Type 2 locus
+    assert compiled["state"] == fallback["state"]
+    assert compiled["warnings"] == [] and len(fallback["warnings"]) == 1
+
+
+def test_compiled_period_is_the_generic_python_period_bit_for_bit():
+    """RK4 substeps, projection and end acceleration in one compiled call == dynamics.rk4_step & co."""
+    dyn = RedundantKKTFiveBar(load_parameters())
+    y = dyn.state_from_platform(0.0, 0.095, 0.0, -0.5)
+    modes = set()
+    for k in range(200):
+        tau = (0.05 * k / 200.0, -0.04)
+        compiled = dyn.advance(y, tau, 5e-4, 2)
+        assert compiled == FiveBarDynamicsBase.advance(dyn, y, tau, 5e-4, 2)
+        y = compiled[0]
+        modes.add(assembly_mode(dyn.joints(y, compiled[1])[0][4]))
+    assert len(modes) == 2
+
+
+def test_cache_falls_back_to_a_temporary_dir_when_numba_has_no_writable_one(tmp_path):
+    """A read-only install with no writable home: the compiled code is cached under TMPDIR."""
+    script = ("from numba.core import caching\n"
+              "caching.CacheImpl._locator_classes = [caching.UserProvidedCacheLocator]\n" + DRIVEN_PLANT)
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"} | {"TMPDIR": str(tmp_path)}
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, env=env,
+                         check=True)
+    assert json.loads(out.stdout)["compiled"]
+    cached = list((tmp_path / os.path.basename(kkt_kernels.FALLBACK_CACHE_DIR)).rglob("*.nbi"))
+    assert any("kkt_kernels.period" in p.name for p in cached)
