@@ -146,3 +146,37 @@ def test_big_endian_cdr_is_read():
 def test_clock_encodes_as_rclpy(stamp):
     from rosgraph_msgs.msg import Clock
     assert wire.encode_clock(stamp) == serialize_message(Clock(clock=convert.ns_to_time(stamp)))
+
+
+_FUZZ_TYPES = ("geometry_msgs/msg/PoseArray", "diagnostic_msgs/msg/DiagnosticArray", "sensor_msgs/msg/JointState")
+
+
+def _valid(type_name):
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    if type_name == "geometry_msgs/msg/PoseArray":
+        return serialize_message(convert.planned_path_msg([(0.0, 0.15), (0.01, 0.05)], 9))
+    if type_name == "diagnostic_msgs/msg/DiagnosticArray":
+        return serialize_message(DiagnosticArray(status=[DiagnosticStatus(name="p", values=[KeyValue(key="k", value="v")])]))
+    return wire.encode_joint_state(3, [0.1] * 5, [0.2] * 5, (0.3, 0.4))
+
+
+@pytest.mark.parametrize("type_name", _FUZZ_TYPES)
+def test_any_bytes_decode_or_raise_message_error(type_name):
+    """Mutated and random bytes: a value or MessageError, never another exception (hypothesis)."""
+    from hypothesis import given, settings, strategies as st
+    definition, valid = _definition(type_name), _valid(type_name)
+
+    @settings(max_examples=300, deadline=None)
+    @given(st.one_of(st.binary(max_size=200),
+                     st.tuples(st.integers(0, len(valid) - 1), st.integers(0, 255)).map(
+                         lambda m: valid[:m[0]] + bytes([m[1]]) + valid[m[0] + 1:]),
+                     st.integers(0, len(valid)).map(lambda n: valid[:n])))
+    def check(data):
+        for decode in (lambda: wire.decode_message(type_name, definition, data),
+                       lambda: wire.decode_array(data), lambda: wire.decode_joint_state(data)):
+            try:
+                decode()
+            except MessageError:
+                pass
+
+    check()
