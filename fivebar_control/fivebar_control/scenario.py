@@ -183,9 +183,15 @@ def _plant_parameters(data: Mapping[str, Any], base_dir: Path | None) -> FiveBar
         sensors = _mapping(overrides.get("sensors"), "plant.sensors", "of sensor overrides")
         overrides["sensors"] = {**sensors, "seed": seed}
     try:
-        return load_parameters(param_path, overrides)
+        base = load_parameters(param_path)
     except ParameterError as exc:
         raise ScenarioError(f"parameters: {exc}") from None
+    if not overrides:
+        return base
+    try:
+        return load_parameters(param_path, overrides)
+    except ParameterError as exc:            # the file is fine: the overrides are wrong
+        raise ScenarioError(f"plant.{exc}") from None
 
 
 def scenario_from_mapping(data: Mapping[str, Any], name: str = "scenario", base_dir: Path | None = None) -> Scenario:
