@@ -29,12 +29,13 @@ NODES = (
     ("fivebar_control", "ctc_controller", "ctc_controller"),
     ("fivebar_control", "vc_controller", "vc_controller"),
     ("fivebar_control", "recorder", "recorder"),
+    ("fivebar_control", "mechanism_publisher", "mechanism_publisher"),
 )
 MODES = ("lockstep", "realtime")
 
 
 def _cell_nodes(context, *args, **kwargs):
-    """The six Node actions, with parameters computed from the scenario once the arguments are known."""
+    """The Node actions of the cell, with parameters computed from the scenario once the arguments are known."""
     from fivebar_control.cell import default_bag_path, node_parameters
     from fivebar_control.scenario import load_scenario
 
