@@ -1,5 +1,7 @@
 """Speed of the ROS-free core: control cycle, plant step, raw Pinocchio call, where a headless period's
-time goes, and the paper scenario vs real time with each dynamics backend.
+time goes, the paper scenario vs real time with each dynamics backend (kkt compiled by numba and, in a
+subprocess with NUMBA_DISABLE_JIT=1, the same functions uncompiled), and the compiled plant's
+first-compile cost in fresh processes.
 
 Run: .venv/bin/python bench/bench_core.py   (figures are medians over several repeats; nothing is asserted;
 the machine's load moves them: compare rows of one run)
@@ -11,6 +13,9 @@ os.environ.setdefault("ROS_DOMAIN_ID", "62")
 
 import dataclasses  # noqa: E402
 import statistics  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -18,6 +23,7 @@ import pinocchio as pin  # noqa: E402
 
 from fivebar_control.headless import make_controller, make_plant, run_scenario, simulate  # noqa: E402
 from fivebar_control.scenario import load_scenario  # noqa: E402
+from fivebar_sim import kkt_kernels  # noqa: E402
 from fivebar_sim.dynamics import BACKENDS, DEFAULT_BACKEND, PinocchioFiveBar  # noqa: E402
 from fivebar_sim.plant import FiveBarPlant  # noqa: E402
 
@@ -122,6 +128,51 @@ def bench_period_parts(scenario, repeats: int = REPEATS) -> dict[str, float]:
     return {name: statistics.median(r[i] for r in runs) for i, name in enumerate(parts)}
 
 
+#: a fresh process: import time of the plant, then the time of its construction and first period (where
+#: numba compiles the KKT kernels, or loads them from its cache)
+FIRST_PERIOD = """
+import time
+t0 = time.perf_counter()
+from fivebar_sim.parameters import load_parameters
+from fivebar_sim.plant import FiveBarPlant
+t1 = time.perf_counter()
+FiveBarPlant(load_parameters(), (0.0, 0.13), backend="kkt").step((0.05, -0.08))
+print(t1 - t0, time.perf_counter() - t1)
+"""
+
+
+def compile_cost() -> str:
+    """Import and first-period time of the kkt plant in a fresh process, with an empty numba cache
+    (compiles) and again with the cache that run wrote (loads)."""
+    rows = []
+    with tempfile.TemporaryDirectory() as cache:
+        for label in ("empty cache (compiles)", "warm cache (loads)"):
+            out = subprocess.run([sys.executable, "-c", FIRST_PERIOD], env={**os.environ, "NUMBA_CACHE_DIR": cache},
+                                 capture_output=True, text=True, timeout=300, check=True)
+            imported, first = (float(v) for v in out.stdout.split())
+            rows.append(f"{label}: import {imported:.2f} s, plant + first period {first:.2f} s")
+    return "; ".join(rows)
+
+
+def paper_line(scenario, backend: str) -> str:
+    variant = dataclasses.replace(scenario, backend=backend)
+    wall, factor, per_cpu = bench_paper_real_time(variant)
+    compiled = backend == "kkt" and kkt_kernels.COMPILED
+    tags = [t for t, on in (("compiled" if compiled else "uncompiled", backend == "kkt"),
+                            ("dynamics default", backend == DEFAULT_BACKEND),
+                            ("paper scenario's", backend == scenario.backend)) if on]
+    return (f"paper scenario ({scenario.duration_s:.2f} s simulated, period {scenario.control_period_s * 1e3:g} ms, "
+            f"substeps {scenario.substeps}, {backend}{' (' + ', '.join(tags) + ')' if tags else ''}): "
+            f"{wall:.3f} s wall = {factor:.1f}x real time ({per_cpu:.1f}x per CPU second)")
+
+
+def uncompiled_paper_line() -> str:
+    """The kkt paper run with the same kernels run by the interpreter (this script, NUMBA_DISABLE_JIT=1)."""
+    out = subprocess.run([sys.executable, __file__, "--uncompiled-paper"], env={**os.environ, "NUMBA_DISABLE_JIT": "1"},
+                         capture_output=True, text=True, timeout=300, check=True)
+    return out.stdout.strip()
+
+
 def backend_agreement(scenario) -> str:
     """How far the paper run's summary moves between the backends (the accuracy of the fast path)."""
     summaries = {b: simulate(dataclasses.replace(scenario, backend=b))[1] for b in BACKENDS}
@@ -161,17 +212,17 @@ def main() -> None:
             print(f"  plant step {backend:<9} substeps={substeps}           {us:8.1f} us")
     print(f"  raw pinocchio constraintDynamics call        {bench_constraint_dynamics(params):8.2f} us")
     for backend in BACKENDS:
-        variant = dataclasses.replace(scenario, backend=backend)
-        wall, factor, per_cpu = bench_paper_real_time(variant)
-        tags = [t for t, on in (("dynamics default", backend == DEFAULT_BACKEND),
-                                ("paper scenario's", backend == scenario.backend)) if on]
-        print(f"  paper scenario ({scenario.duration_s:.2f} s simulated, period {scenario.control_period_s * 1e3:g} ms, "
-              f"substeps {scenario.substeps}, {backend}{' (' + ', '.join(tags) + ')' if tags else ''}): "
-              f"{wall:.3f} s wall = {factor:.1f}x real time ({per_cpu:.1f}x per CPU second)")
-        print("    per period: " + ", ".join(f"{name} {us:.1f} us" for name, us in bench_period_parts(variant).items()))
+        print(f"  {paper_line(scenario, backend)}")
+        parts = bench_period_parts(dataclasses.replace(scenario, backend=backend))
+        print("    per period: " + ", ".join(f"{name} {us:.1f} us" for name, us in parts.items()))
+    print(f"  {uncompiled_paper_line()}")
+    print(f"  kkt first compile, fresh process: {compile_cost()}")
     print(f"  paper scenario, kkt vs pinocchio: {backend_agreement(scenario)}")
     print(f"  paper scenario, kkt: {substep_accuracy(scenario)}")
 
 
 if __name__ == "__main__":
-    main()
+    if sys.argv[1:] == ["--uncompiled-paper"]:
+        print(paper_line(load_scenario("paper"), "kkt"))
+    else:
+        main()

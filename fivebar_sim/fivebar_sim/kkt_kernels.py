@@ -35,8 +35,8 @@ except ImportError:   # same functions, run by the interpreter (about 18x instea
 #: numba's cache dir when neither the sources' dir nor the user cache dir is writable
 FALLBACK_CACHE_DIR = os.path.join(tempfile.gettempdir(), f"fivebar-numba-cache-{os.getuid()}")
 
-#: whether the functions below are compiled (numba importable)
-COMPILED = numba is not None
+#: whether the functions below are compiled (numba importable, and not switched off by NUMBA_DISABLE_JIT)
+COMPILED = numba is not None and not numba.config.DISABLE_JIT
 
 
 def _compile(function):
