@@ -251,7 +251,8 @@ class _DeclareLaunchArgument(_Recorder):
 class _Node(_Recorder):
     # launch_ros Node's own keywords plus the ExecuteProcess ones the cell uses
     ALLOWED = {"executable", "package", "name", "namespace", "exec_name", "parameters", "remappings",
-               "ros_arguments", "arguments", "output", "emulate_tty", "respawn", "respawn_delay", "additional_env"}
+               "ros_arguments", "arguments", "output", "emulate_tty", "respawn", "respawn_delay",
+               "respawn_max_retries", "additional_env"}
 
     def __init__(self, **kwargs):
         unknown = set(kwargs) - self.ALLOWED
@@ -259,10 +260,33 @@ class _Node(_Recorder):
         super().__init__(**kwargs)
 
 
+class _OpaqueFunction(_Recorder):
+    pass
+
+
+class _RegisterEventHandler(_Recorder):
+    pass
+
+
+class _OnProcessExit(_Recorder):
+    pass
+
+
+class _EmitEvent(_Recorder):
+    pass
+
+
+class _Shutdown(_Recorder):
+    pass
+
+
 def _stub_launch_modules(monkeypatch):
     modules = {
         "launch": {"LaunchDescription": _Recorder},
-        "launch.actions": {"DeclareLaunchArgument": _DeclareLaunchArgument, "OpaqueFunction": _Recorder},
+        "launch.actions": {"DeclareLaunchArgument": _DeclareLaunchArgument, "OpaqueFunction": _OpaqueFunction,
+                           "RegisterEventHandler": _RegisterEventHandler, "EmitEvent": _EmitEvent},
+        "launch.event_handlers": {"OnProcessExit": _OnProcessExit},
+        "launch.events": {"Shutdown": _Shutdown},
         "launch.substitutions": {"LaunchConfiguration": _LaunchConfiguration,
                                  "PythonExpression": _PythonExpression},
         "launch_ros": {},
@@ -295,9 +319,10 @@ def test_launch_file_starts_every_node(monkeypatch, tmp_path, mode):
     context.launch_configurations["use_sim_time"] = arguments["use_sim_time"].kwargs["default_value"].perform(context)
     assert context.launch_configurations["use_sim_time"] == str(mode == "lockstep")
 
-    (opaque,) = [e for e in entities if type(e) is _Recorder]
-    nodes = opaque.kwargs["function"](context)
-    started = {n.kwargs["name"]: n.kwargs for n in nodes}
+    (opaque,) = [e for e in entities if isinstance(e, _OpaqueFunction)]
+    actions = opaque.kwargs["function"](context)
+    nodes = {n.kwargs["name"]: n for n in actions if isinstance(n, _Node)}
+    started = {name: n.kwargs for name, n in nodes.items()}
     # each node of the cell, started through an installed console script that runs that node's code
     assert {name: (kw["package"], console_scripts(kw["package"]).get(kw["executable"]))
             for name, kw in started.items()} == cell_nodes()
@@ -310,8 +335,17 @@ def test_launch_file_starts_every_node(monkeypatch, tmp_path, mode):
         want = dict(expected[name])
         if name != "plant":
             want["use_sim_time"] = mode == "lockstep"
+        else:  # the plant ends the run after the scenario: it gets the time to let the recorder finish
+            assert params.pop("exit_after_finish_s") > 0.0
         assert params == want, name
     assert started["plant"]["parameters"][0]["mode"] == mode
+    # the controllers and the generator come back when they die, as in `fivebar cell --processes`
+    assert {name for name, kw in started.items() if kw.get("respawn")} == set(cell.RESTARTABLE)
+    # the plant's exit shuts the whole launch down
+    (handler,) = [a for a in actions if isinstance(a, _RegisterEventHandler)]
+    (on_exit,) = handler.args
+    assert isinstance(on_exit, _OnProcessExit) and on_exit.kwargs["target_action"] is nodes["plant"]
+    assert [type(e.kwargs["event"]) for e in on_exit.kwargs["on_exit"] if isinstance(e, _EmitEvent)] == [_Shutdown]
     assert started["recorder"]["parameters"][0]["path"] == str(bag)
     assert bag.parent.is_dir()
 
