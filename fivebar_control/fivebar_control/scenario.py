@@ -10,7 +10,9 @@ inertia_scale, friction_scale} (the controller's model vs. the plant), seed (sen
 limits {sim_time_s, periods, integrator_steps} (bounds of one run, rules.DEFAULT_LIMITS unless raised
 here explicitly), allow_rest_in_vc_band (rest waypoints with 1/cond(A) < 2 eps + margin are refused
 unless this is true; fivebar_control.workspace), pipeline_periods d (the command answering sample k
-is applied from tick k + d: a command delay of d - 1 periods; default 1).
+is applied from tick k + d: a command delay of d - 1 periods; default 1), sensing (all_joints |
+actuated_only: the plant's sensors.sensing; with actuated_only the controllers take their state from
+the state estimator, fivebar_control.estimator).
 
 Each number is checked by its quantity's one rule (fivebar_msgs_py.rules), the same rule the nodes'
 parameters and the command line use. Files are read with fivebar_msgs_py.yamlfile (regular files
@@ -30,7 +32,7 @@ from fivebar_msgs_py.rules import RuleError
 from fivebar_msgs_py.yamlfile import YamlInputError, parse_yaml, read_yaml_file
 from fivebar_sim.dynamics import BACKENDS, DEFAULT_BACKEND
 from fivebar_sim.loop import PIPELINE_PERIODS
-from fivebar_sim.parameters import FiveBarParameters, ParameterError, load_parameters
+from fivebar_sim.parameters import SENSING_MODES, FiveBarParameters, ParameterError, load_parameters
 
 from .multi import CONTROLLERS, ControlGains
 from .trajectory import QuinticTrajectory, TrajectoryError
@@ -38,7 +40,7 @@ from .workspace import WaypointBandError, check_rest_waypoints
 
 KNOWN_KEYS = {"name", "waypoints", "segment_duration_s", "controller", "epsilon", "gains", "hold_s",
               "control_period_s", "substeps", "backend", "parameters", "plant", "model_error", "seed", "limits",
-              "allow_rest_in_vc_band", "pipeline_periods"}
+              "allow_rest_in_vc_band", "pipeline_periods", "sensing"}
 BUILTIN = {"paper": "paper.yaml"}
 GAIN_RULES = {"ctc_kp": rules.KP, "ctc_kd": rules.KD, "vc_kp": rules.KP, "vc_kd": rules.KD}
 MODEL_ERROR_KEYS = ("mass_scale", "inertia_scale", "friction_scale")
@@ -182,6 +184,11 @@ def _plant_parameters(data: Mapping[str, Any], base_dir: Path | None) -> FiveBar
             raise ScenarioError(f"seed: must be an integer in [0, 2**32), got {seed!r}")
         sensors = _mapping(overrides.get("sensors"), "plant.sensors", "of sensor overrides")
         overrides["sensors"] = {**sensors, "seed": seed}
+    sensing = data.get("sensing")
+    if sensing is not None:
+        _choice(sensing, "sensing", SENSING_MODES)
+        sensors = _mapping(overrides.get("sensors"), "plant.sensors", "of sensor overrides")
+        overrides["sensors"] = {**sensors, "sensing": sensing}
     try:
         base = load_parameters(param_path)
     except ParameterError as exc:

@@ -4,7 +4,8 @@ Values come from ``config/dextar_nominal.yaml`` (nominal, not identified). A con
 deliberately wrong model with :meth:`FiveBarParameters.with_model_error`. Plant-only options (defaults:
 today's behaviour) model what a controller does not know: unmodelled friction (dynamics.unmodelled_*),
 drive torque noise (actuators.torque_noise_std_Nm) and velocities from encoder differences
-(sensors.velocity_measurement); keys absent from a file take these defaults (:data:`OPTIONAL_KEYS`).
+(sensors.velocity_measurement), the sensing mode (sensors.sensing: all joints or the actuated ones only) and
+IMU bias and bandwidth (sensors.imu_*); keys absent from a file take these defaults (:data:`OPTIONAL_KEYS`).
 """
 from __future__ import annotations
 
@@ -27,12 +28,16 @@ WORKING_MODES = {
 #: How the joint velocities are measured: read directly (quantised to velocity_resolution_rad_s, with
 #: joint_velocity_noise_std_rad_s) or as the difference of successive position readings over the period.
 VELOCITY_MEASUREMENTS = ("direct", "encoder_difference")
+#: What the joint encoders report: every joint (q11, q21 and the passive q12, q22, q13) or, as on a
+#: DexTAR, the actuated q11, q21 only (a state estimator then supplies the rest, fivebar_control.estimator).
+SENSING_MODES = ("all_joints", "actuated_only")
 
 #: Keys that a parameter file may omit, with their defaults (each default is today's behaviour).
 OPTIONAL_KEYS = {
     "dynamics": {"unmodelled_viscous_friction_Nms_per_rad": [0.0, 0.0], "unmodelled_coulomb_friction_Nm": [0.0, 0.0]},
     "actuators": {"torque_noise_std_Nm": [0.0, 0.0]},
-    "sensors": {"velocity_measurement": "direct"},
+    "sensors": {"velocity_measurement": "direct", "sensing": "all_joints", "imu_gyro_bias_rad_s": 0.0,
+                "imu_accel_bias_mps2": 0.0, "imu_bandwidth_hz": 0.0},
 }
 
 
@@ -88,6 +93,12 @@ class FiveBarParameters:
     unmodelled_coulomb_friction_Nm: tuple[float, float] = (0.0, 0.0)
     torque_noise_std_Nm: tuple[float, float] = (0.0, 0.0)
     velocity_measurement: str = "direct"
+    sensing: str = "all_joints"
+    #: IMU: constant bias of the gyro's z rate [rad/s] and of each accelerometer axis [m/s^2]; bandwidth of
+    #: a first-order low-pass on both [Hz] (0: none)
+    imu_gyro_bias_rad_s: float = 0.0
+    imu_accel_bias_mps2: float = 0.0
+    imu_bandwidth_hz: float = 0.0
 
     def __post_init__(self) -> None:
         a, l = self.actuated_joint_distance_m, self.link_length_m
@@ -97,6 +108,8 @@ class FiveBarParameters:
         if self.velocity_measurement not in VELOCITY_MEASUREMENTS:
             raise ParameterError(f"sensors.velocity_measurement: {self.velocity_measurement!r} is not one of "
                                  f"{list(VELOCITY_MEASUREMENTS)}")
+        if self.sensing not in SENSING_MODES:
+            raise ParameterError(f"sensors.sensing: {self.sensing!r} is not one of {list(SENSING_MODES)}")
         if not a < 4.0 * l:
             raise ParameterError("geometry.actuated_joint_distance_m: must be < 4 link lengths "
                                  f"(a={a}, l={l}), or no point is reachable by both legs")
@@ -133,6 +146,9 @@ class FiveBarParameters:
         if not isinstance(velocity_measurement, str):
             raise ParameterError(f"sensors.velocity_measurement: expected one of {list(VELOCITY_MEASUREMENTS)}, "
                                  f"got {velocity_measurement!r}")
+        sensing = get(sen, "sensing")
+        if not isinstance(sensing, str):
+            raise ParameterError(f"sensors.sensing: expected one of {list(SENSING_MODES)}, got {sensing!r}")
         mode = get(g, "working_mode")
         if not isinstance(mode, str):
             raise ParameterError(f"geometry.working_mode: expected a string, got {mode!r}")
@@ -175,6 +191,10 @@ class FiveBarParameters:
             torque_noise_std_Nm=_pair(get(act, "torque_noise_std_Nm"), f"{act}.torque_noise_std_Nm",
                                       non_negative=True),
             velocity_measurement=velocity_measurement,
+            sensing=sensing,
+            imu_gyro_bias_rad_s=_number(get(sen, "imu_gyro_bias_rad_s"), f"{sen}.imu_gyro_bias_rad_s"),
+            imu_accel_bias_mps2=_number(get(sen, "imu_accel_bias_mps2"), f"{sen}.imu_accel_bias_mps2"),
+            imu_bandwidth_hz=_number(get(sen, "imu_bandwidth_hz"), f"{sen}.imu_bandwidth_hz", non_negative=True),
         )
 
     def to_mapping(self) -> dict[str, Any]:
@@ -200,6 +220,10 @@ class FiveBarParameters:
                         "imu_accel_noise_std_mps2": self.imu_accel_noise_std_mps2,
                         "imu_gyro_noise_std_rad_s": self.imu_gyro_noise_std_rad_s,
                         "velocity_measurement": self.velocity_measurement,
+                        "sensing": self.sensing,
+                        "imu_gyro_bias_rad_s": self.imu_gyro_bias_rad_s,
+                        "imu_accel_bias_mps2": self.imu_accel_bias_mps2,
+                        "imu_bandwidth_hz": self.imu_bandwidth_hz,
                         "seed": self.seed},
         }
 
@@ -224,7 +248,8 @@ class FiveBarParameters:
         return dataclasses.replace(
             self, encoder_resolution_rad=0.0, velocity_resolution_rad_s=0.0, velocity_measurement="direct",
             joint_position_noise_std_rad=0.0, joint_velocity_noise_std_rad_s=0.0,
-            imu_accel_noise_std_mps2=0.0, imu_gyro_noise_std_rad_s=0.0)
+            imu_accel_noise_std_mps2=0.0, imu_gyro_noise_std_rad_s=0.0, imu_gyro_bias_rad_s=0.0,
+            imu_accel_bias_mps2=0.0, imu_bandwidth_hz=0.0)
 
     def without_friction(self) -> "FiveBarParameters":
         return dataclasses.replace(self, viscous_friction_Nms_per_rad=(0.0, 0.0), coulomb_friction_Nm=(0.0, 0.0),

@@ -4,9 +4,12 @@ The torque command is held during the period (zero-order hold), saturated at the
 optional drive noise (actuators.torque_noise_std_Nm, drawn once per period, the sum saturated again),
 and opposed by friction (identified + unmodelled, FiveBarParameters.plant_friction); the integrator takes
 ``substeps`` RK4 steps, then projects onto the loop constraints. Sensors: quantised (and optionally
-noisy) joint encoders on all five joints, velocities read directly or as encoder differences
-(sensors.velocity_measurement), the applied torques, and an IMU at A13 on chain 1's distal link
-(specific force in the sensor frame, incl. gravity). Measurement arrays are in layout.JOINT_NAMES order.
+noisy) joint encoders on all five joints, or on the actuated q11, q21 only (sensors.sensing), velocities
+read directly or as encoder differences (sensors.velocity_measurement), the applied torques, and an IMU
+at A13 on chain 1's distal link (specific force in the sensor frame, incl. gravity; bias and a
+first-order low-pass of bandwidth sensors.imu_bandwidth_hz, then white noise). Measurement arrays are in
+layout.JOINT_NAMES order (its first two entries with actuated_only). :meth:`FiveBarPlant.truth` is the
+noise-free state, for analysis only.
 """
 from __future__ import annotations
 
@@ -118,6 +121,11 @@ class FiveBarPlant:
         self._velocity_from_encoders = params.velocity_measurement == "encoder_difference"
         self._reading: tuple[int, list[float]] | None = None           # (step, encoder positions)
         self._previous_reading: tuple[int, list[float]] | None = None
+        self._actuated_only = params.sensing == "actuated_only"
+        #: IMU low-pass: (step, (ax, ay, omega)) filtered, and its gain per period (None: no filter)
+        self._imu_filtered: tuple[int, tuple[float, float, float]] | None = None
+        self._imu_gain = 1.0 - math.exp(-2.0 * math.pi * params.imu_bandwidth_hz * self.dt) \
+            if params.imu_bandwidth_hz > 0.0 else None
         self._ydd = self.dyn.acceleration(self.y, self.applied)
 
     @property
@@ -169,6 +177,16 @@ class FiveBarPlant:
             out.append((d if -math.pi <= d <= math.pi else wrap_angle(d)) / elapsed)
         return out
 
+    def _imu_low_pass(self, ax: float, ay: float, omega: float) -> tuple[float, float, float]:
+        """First-order low-pass of the IMU's in-plane specific force and z rate, advanced once per period."""
+        if self._imu_filtered is None:
+            self._imu_filtered = (self.step_count, (ax, ay, omega))
+        step, previous = self._imu_filtered
+        if step != self.step_count:
+            g = self._imu_gain
+            self._imu_filtered = (self.step_count, tuple(v + g * (u - v) for v, u in zip(previous, (ax, ay, omega))))
+        return self._imu_filtered[1]
+
     def measure(self) -> tuple[JointMeasurement, ImuMeasurement]:
         """Sensor readings at the current time (one encoder/IMU sample)."""
         p = self.params
@@ -178,12 +196,17 @@ class FiveBarPlant:
             velocity = self._encoder_difference(position)
         else:
             velocity = self._quantise(vel, p.velocity_resolution_rad_s, p.joint_velocity_noise_std_rad_s)
+        if self._actuated_only:
+            position, velocity = position[:2], velocity[:2]
         stamp_s = self.step_count * self.dt
         joints = JointMeasurement(stamp_s, np.array(position), np.array(velocity), np.array(self.applied))
         # IMU at A13 on chain 1's distal link: frame rotated by theta1 = q11 + q12 about z
         theta, omega = pos[0] + pos[2], vel[0] + vel[2]
         c, s = math.cos(theta), math.sin(theta)
         ax, ay, az = c * xdd[0] + s * xdd[1], -s * xdd[0] + c * xdd[1], p.gravity_mps2
+        if self._imu_gain is not None:
+            ax, ay, omega = self._imu_low_pass(ax, ay, omega)
+        ax, ay, omega = ax + p.imu_accel_bias_mps2, ay + p.imu_accel_bias_mps2, omega + p.imu_gyro_bias_rad_s
         gx = gy = 0.0
         if p.imu_accel_noise_std_mps2 > 0.0:
             n = self.sensor_noise.draw(p.imu_accel_noise_std_mps2, 3)

@@ -28,6 +28,10 @@ sensors:
   joint_position_noise_std_rad: 0.0
   joint_velocity_noise_std_rad_s: 0.0
   velocity_measurement: direct            # or encoder_difference: (position_k - position_k-1) / period
+  sensing: all_joints                     # or actuated_only: q11, q21 only (a DexTAR; the state_estimator does the rest)
   imu_accel_noise_std_mps2: 0.02
   imu_gyro_noise_std_rad_s: 1.0e-3
+  imu_gyro_bias_rad_s: 0.0                # constant bias of the gyro's z rate
+  imu_accel_bias_mps2: 0.0                # constant bias of each accelerometer axis
+  imu_bandwidth_hz: 0.0                   # first-order low-pass of the IMU before its noise; 0: none
   seed: 0
