@@ -132,6 +132,7 @@ class PlantNode(Node):
         self.finished_wall_ns = 0
         self.exit_after_finish_s = p["exit_after_finish_s"]
         self.sample_stamp_ns = 0        # array_stamp() of the last published sample
+        self._imu_pending = None        # (stamp, ImuMeasurement) of that sample, not yet published
         self.origin_ns = 0              # stamp of step 0
         self._matched_since = None
 
@@ -202,6 +203,9 @@ class PlantNode(Node):
 
     # ---- samples ----------------------------------------------------------------------------
     def publish_sample(self) -> None:
+        """joint_states (and /clock) now; the IMU sample, which no controller uses, once the answer to
+        this sample is in (or before the next sample), off the critical path."""
+        self._flush_imu()
         joints, imu = self.plant.measure()
         stamp = self.origin_ns + self.plant.step_count * self.dt_ns
         if self.pub_clock is not None:
@@ -209,13 +213,19 @@ class PlantNode(Node):
         self.sample_stamp_ns = array_stamp(stamp)
         self.scheduler.published(self.sample_stamp_ns, time.monotonic_ns())
         self.pub_joints.publish(wire.encode_joint_state(stamp, joints.position, joints.velocity, joints.effort))
-        p = self.params
-        self.pub_imu.publish(imu_msg(stamp, imu.linear_acceleration, imu.angular_velocity,
-                                     p.imu_accel_noise_std_mps2, p.imu_gyro_noise_std_rad_s))
+        self._imu_pending = (stamp, imu)
         if self.stop_time_s > 0.0 and self.plant.time_s >= self.stop_time_s - 0.5 * self.plant.dt:
+            self._flush_imu()
             self.finished = True
             self.finished_wall_ns = time.monotonic_ns()
             self.publish_diagnostics()
+
+    def _flush_imu(self) -> None:
+        if self._imu_pending is not None:
+            (stamp, imu), p = self._imu_pending, self.params
+            self._imu_pending = None
+            self.pub_imu.publish(imu_msg(stamp, imu.linear_acceleration, imu.angular_velocity,
+                                         p.imu_accel_noise_std_mps2, p.imu_gyro_noise_std_rad_s))
 
     def _advance(self, periods_due) -> bool:
         """Integrate the periods the scheduler says are due (``periods_due(wall_ns)`` -> one torque per
@@ -261,6 +271,7 @@ class PlantNode(Node):
             raise                           # counted and reported by the input guard as well
         if not self.started or self.finished:
             return
+        self._flush_imu()
         if self.count_publishers(layout.COMMAND) != self._command_publishers:
             self._check_command_publishers()        # a publisher came or went: who is it (5 us when none did)
         if self.foreign_publishers:
