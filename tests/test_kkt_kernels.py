@@ -5,8 +5,10 @@ acceleration) and the whole plant equals the uncompiled fallback that runs when 
 The KKT formulation itself is held against Pinocchio in tests/test_dynamics.py."""
 import json
 import os
+import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -34,7 +36,7 @@ for k in range(300):
     truth = plant.truth()
     modes.add(truth.assembly_mode)
 values = [*truth.joint_position, *truth.joint_velocity, *truth.platform_position, *truth.platform_acceleration]
-json.dump({"compiled": kkt_kernels.COMPILED, "modes": sorted(modes), "state": [v.hex() for v in values],
+json.dump({"compiled": kkt_kernels.COMPILED, "file": kkt_kernels.__file__, "modes": sorted(modes), "state": [v.hex() for v in values],
            "warnings": [str(w.message) for w in caught if "numba" in str(w.message)]}, sys.stdout)
 """
 
@@ -68,13 +70,23 @@ def test_compiled_period_is_the_generic_python_period_bit_for_bit():
     assert len(modes) == 2
 
 
-def test_cache_falls_back_to_a_temporary_dir_when_numba_has_no_writable_one(tmp_path):
-    """A read-only install with no writable home: the compiled code is cached under TMPDIR."""
-    script = ("from numba.core import caching\n"
-              "caching.CacheImpl._locator_classes = [caching.UserProvidedCacheLocator]\n" + DRIVEN_PLANT)
-    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"} | {"TMPDIR": str(tmp_path)}
-    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, env=env,
-                         check=True)
-    assert json.loads(out.stdout)["compiled"]
+def test_cache_follows_edits_of_the_formulas_it_compiles_and_falls_back_to_tmpdir(tmp_path):
+    """A copy of fivebar_sim whose __pycache__ cannot be created (as in a read-only install) caches under
+    TMPDIR; after an edit of the friction formula (in parameters.py, not in kkt_kernels.py) the compiled
+    plant follows the edit instead of loading stale kernels."""
+    package = tmp_path / "pkg" / "fivebar_sim"
+    shutil.copytree(Path(kkt_kernels.__file__).parent, package, ignore=shutil.ignore_patterns("__pycache__"))
+    (package / "__pycache__").write_text("not a directory")
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env |= {"PYTHONPATH": str(package.parent), "TMPDIR": str(tmp_path)}
+    before = run_driven_plant(False, env)
+    assert before["file"].startswith(str(package))
     cached = list((tmp_path / os.path.basename(kkt_kernels.FALLBACK_CACHE_DIR)).rglob("*.nbi"))
     assert any("kkt_kernels.period" in p.name for p in cached)
+    parameters = package / "parameters.py"
+    source = parameters.read_text()
+    assert source.count("coulomb_Nm * math.tanh") == 1
+    parameters.write_text(source.replace("coulomb_Nm * math.tanh", "2.0 * coulomb_Nm * math.tanh"))
+    after = run_driven_plant(False, env)
+    assert after["state"] != before["state"]
+    assert after["state"] == run_driven_plant(True, env)["state"]

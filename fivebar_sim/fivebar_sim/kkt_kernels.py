@@ -7,16 +7,16 @@ only, so the same source also runs as plain Python: ``@njit(cache=True, fastmath
 order and rounding, and the compiled results equal the Python ones bit for bit (tests/test_dynamics.py).
 Without numba (ImportError) the same functions run uncompiled, after one warning.
 
-Compiled code is cached on disk (``__pycache__`` beside the sources, else numba's user cache dir, else
-a per-user temporary dir when neither is writable, as for a read-only install without a home; or
-``NUMBA_CACHE_DIR``), so a process -- a cell node, a Dask worker -- compiles once per machine and loads
-the cache after that.
+Compiled code is cached on disk (:func:`cache_dir`), so a process -- a cell node, a Dask worker --
+compiles once per machine and loads the cache after that.
 
 ``k``, the model constants of :func:`model_constants`: (l, A11x, A21x, 1/ZZ1, 1/ZZ2, 1/m, fv1, fc1, fv2,
 fc2, qd scale of the Coulomb tanh); ``y`` = (q11, q21, x, y, qd11, qd21, xd, yd) in SI units.
 """
 from __future__ import annotations
 
+import hashlib
+import marshal
 import math
 import os
 import tempfile
@@ -32,22 +32,43 @@ except ImportError:   # same functions, run by the interpreter (about 18x instea
     warnings.warn("numba is not installed: the KKT plant runs uncompiled (slower, same results); "
                   "install the pinned requirements.txt", RuntimeWarning, stacklevel=2)
 
-#: numba's cache dir when neither the sources' dir nor the user cache dir is writable
+#: the cache's base dir when neither NUMBA_CACHE_DIR nor the sources' __pycache__ is writable (a read-only
+#: install)
 FALLBACK_CACHE_DIR = os.path.join(tempfile.gettempdir(), f"fivebar-numba-cache-{os.getuid()}")
 
 #: whether the functions below are compiled (numba importable, and not switched off by NUMBA_DISABLE_JIT)
 COMPILED = numba is not None and not numba.config.DISABLE_JIT
 
 
+def _writable(path: str) -> bool:
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError:
+        return False
+    return os.access(path, os.W_OK)
+
+
+def cache_dir() -> str | None:
+    """Where numba caches the kernels: under NUMBA_CACHE_DIR, else the sources' ``__pycache__``, else
+    :data:`FALLBACK_CACHE_DIR` (the first writable), in a subdir keyed by the code of the functions the
+    kernels take from other modules -- numba checks a cached function against its own file only, so
+    an edit of loop_constraint_terms or actuator_friction would otherwise load stale kernels."""
+    code = b"".join(marshal.dumps(f.__code__) for f in (loop_constraint_terms, actuator_friction))
+    key = hashlib.sha256(code).hexdigest()[:16]
+    for base in (os.environ.get("NUMBA_CACHE_DIR"), os.path.join(os.path.dirname(__file__), "__pycache__"),
+                 FALLBACK_CACHE_DIR):
+        if base and _writable(base):
+            return os.path.join(base, f"kkt_kernels-{key}")
+    return None   # nothing writable: numba's own search (which refuses to cache, loudly)
+
+
+if COMPILED:
+    numba.config.CACHE_DIR = cache_dir() or numba.config.CACHE_DIR
+
+
 def _compile(function):
     """``numba.njit(cache=True, fastmath=False)``, or the function itself without numba."""
-    if numba is None:
-        return function
-    try:
-        return numba.njit(cache=True, fastmath=False)(function)
-    except RuntimeError:   # "no locator available": no writable cache dir of numba's own
-        numba.config.CACHE_DIR = FALLBACK_CACHE_DIR
-        return numba.njit(cache=True, fastmath=False)(function)
+    return function if numba is None else numba.njit(cache=True, fastmath=False)(function)
 
 
 _terms = _compile(loop_constraint_terms)
