@@ -197,7 +197,8 @@ def test_cell_survives_controllers_stopping_and_resumes():
     params = scenario_parameters(scenario)
     with graph() as g:
         plant = g.add(PlantNode, **plant_params(min_state_subscribers=4, command_source="supervisor"))
-        traj = g.add(TrajectoryGeneratorNode, **params["trajectory_generator"])
+        # the plant here has no stop time: the desired motion is published for as long as it runs
+        traj = g.add(TrajectoryGeneratorNode, **{**params["trajectory_generator"], "stop_time_s": 0.0})
         controllers = [g.add(cls, **params[cls.node_name]) for cls in (CtcNode, VcNode, SupervisorNode)]
         mon = Recorder(g, commands=False)
         assert g.spin_until(lambda: plant.plant.time_s > 0.3 and not plant.watchdog.fault, 20.0)
