@@ -34,8 +34,10 @@ import typing
 
 import numpy as np
 
-from fivebar_sim.dynamics import RedundantKKTFiveBar, rk4_step
-from fivebar_sim.kinematics import FiveBarKinematics, UnreachableError, assembly_mode
+from fivebar_sim import kkt_kernels
+from fivebar_sim.dynamics import RedundantKKTFiveBar
+from fivebar_sim.kinematics import FiveBarKinematics, UnreachableError, assembly_mode, loop_constraint_terms
+from fivebar_sim.kkt_kernels import _compile as compile_kernel
 from fivebar_sim.parameters import FiveBarParameters
 
 #: Field names of the estimated state vector X (SI units).
@@ -125,6 +127,178 @@ def estimator_model(params: FiveBarParameters) -> FiveBarParameters:
                                unmodelled_coulomb_friction_Nm=(0.0, 0.0))
 
 
+# ---- the EKF's arithmetic as compiled kernels (fivebar_sim.kkt_kernels: numba, or plain Python) -------
+# ``k`` = kkt_kernels.model_constants (l, A11x, A21x, 1/ZZ1, 1/ZZ2, 1/m, ...), X = STATE_FIELDS.
+_terms = compile_kernel(loop_constraint_terms)
+
+
+@compile_kernel
+def _matmul(a, b, transpose_b):
+    """a b (or a b^T) by loops: for these 8 x 8 and smaller matrices a compiled loop beats a BLAS call."""
+    n, m = a.shape[0], b.shape[0] if transpose_b else b.shape[1]
+    out = np.zeros((n, m))
+    for i in range(n):
+        for j in range(m):
+            acc = 0.0
+            for r in range(a.shape[1]):
+                acc += a[i, r] * (b[j, r] if transpose_b else b[r, j])
+            out[i, j] = acc
+    return out
+
+
+@compile_kernel
+def _solve_spd(S, B):
+    """S^-1 B for a symmetric positive definite S (Cholesky S = L L^T, then two triangular solves)."""
+    n = S.shape[0]
+    L = np.zeros((n, n))
+    for j in range(n):
+        acc = S[j, j]
+        for r in range(j):
+            acc -= L[j, r] * L[j, r]
+        L[j, j] = math.sqrt(acc)
+        for i in range(j + 1, n):
+            acc = S[i, j]
+            for r in range(j):
+                acc -= L[i, r] * L[j, r]
+            L[i, j] = acc / L[j, j]
+    X = B.copy()
+    for c in range(X.shape[1]):
+        for i in range(n):
+            acc = X[i, c]
+            for r in range(i):
+                acc -= L[i, r] * X[r, c]
+            X[i, c] = acc / L[i, i]
+        for i in range(n - 1, -1, -1):
+            acc = X[i, c]
+            for r in range(i + 1, n):
+                acc -= L[r, i] * X[r, c]
+            X[i, c] = acc / L[i, i]
+    return X
+
+
+@compile_kernel
+def _projector(k, X):
+    """Pi = I - M^-1 G^T (G M^-1 G^T)^-1 G on (q11, q21, x, y) at X, G = [B A] (eq. 1), M = diag(ZZ1, ZZ2, m, m)."""
+    r1x, r1y, r2x, r2y, b1, b2, _, _ = _terms(k[0], k[1], k[2], X[2], X[3], math.cos(X[0]), math.sin(X[0]),
+                                             math.cos(X[1]), math.sin(X[1]), 0.0, 0.0, 0.0, 0.0)
+    g = np.zeros((2, 4))
+    g[0, 0], g[0, 2], g[0, 3] = b1, r1x, r1y
+    g[1, 1], g[1, 2], g[1, 3] = b2, r2x, r2y
+    minv = (k[3], k[4], k[5], k[5])
+    s00 = b1 * b1 * k[3] + (r1x * r1x + r1y * r1y) * k[5]
+    s01 = (r1x * r2x + r1y * r2y) * k[5]
+    s11 = b2 * b2 * k[4] + (r2x * r2x + r2y * r2y) * k[5]
+    det = s00 * s11 - s01 * s01
+    w00, w01, w11 = s11 / det, -s01 / det, s00 / det           # (G M^-1 G^T)^-1
+    pi = np.eye(4)
+    for i in range(4):
+        a0, a1 = minv[i] * g[0, i], minv[i] * g[1, i]
+        c0, c1 = a0 * w00 + a1 * w01, a0 * w01 + a1 * w11
+        for j in range(4):
+            pi[i, j] -= c0 * g[0, j] + c1 * g[1, j]
+    return pi
+
+
+@compile_kernel
+def _tangent_projection(k, X, P):
+    """diag(Pi, Pi) P diag(Pi, Pi)^T at X."""
+    pi = _projector(k, X)
+    T = np.zeros((8, 8))
+    T[:4, :4] = pi
+    T[4:, 4:] = pi
+    return _matmul(_matmul(T, P, False), T, True)
+
+
+@compile_kernel
+def _covariance_predict(k, X, P, h, accel_var):
+    """T P T^T + diag(Pi, Pi) Q diag(Pi, Pi)^T, T = diag(Pi, Pi) [[I, h I], [0, I]] at the predicted X: one step
+    of h [s] and the projection onto the constraints' tangent space; Q = [[h^3/3, h^2/2], [h^2/2, h]] (x) q,
+    a random generalised force as continuous white acceleration, q = M^-1 Sigma_F M^-1 h (so the velocity
+    part is (h M^-1 sigma_F)^2 per step, and a velocity measurement leaves some position noise)."""
+    pi = _projector(k, X)
+    T = np.zeros((8, 8))
+    T[:4, :4] = pi
+    T[4:, 4:] = pi
+    T[:4, 4:] = pi * h
+    qa = np.zeros((4, 4))
+    for i in range(4):
+        for j in range(4):
+            qa[i, j] = pi[i, j] * accel_var[j] * h
+    qa = _matmul(qa, pi, True)
+    P = _matmul(_matmul(T, P, False), T, True)
+    c3, c2 = h * h * h / 3.0, h * h / 2.0
+    for i in range(4):
+        for j in range(4):
+            P[i, j] += c3 * qa[i, j]
+            P[i, j + 4] += c2 * qa[i, j]
+            P[i + 4, j] += c2 * qa[i, j]
+            P[i + 4, j + 4] += h * qa[i, j]
+    return 0.5 * (P + P.T)
+
+
+@compile_kernel
+def _gyro(k, X):
+    """theta1_dot = (x - A12) x (xd - dA12/dt) / l^2 at X [rad/s] and its gradient over X."""
+    q11, x, y, qd11, vx, vy = X[0], X[2], X[3], X[4], X[6], X[7]
+    l = k[0]
+    c1, s1 = math.cos(q11), math.sin(q11)
+    rx, ry = x - k[1] - l * c1, y - l * s1
+    ux, uy = vx + l * s1 * qd11, vy - l * c1 * qd11
+    il2 = 1.0 / (l * l)
+    grad = np.zeros(8)
+    grad[0] = (l * s1 * uy + l * c1 * ux + l * qd11 * (rx * s1 - ry * c1)) * il2
+    grad[2], grad[3] = uy * il2, -ux * il2
+    grad[4] = -(rx * l * c1 + ry * l * s1) * il2
+    grad[6], grad[7] = -ry * il2, rx * il2
+    return (rx * uy - ry * ux) * il2, grad
+
+
+@compile_kernel
+def _update(k, X, P, measured, variance, use_velocity):
+    """EKF update by q11, q21, (qd11, qd21 when ``use_velocity``) and the gyro: (dX, P)."""
+    gyro, grad = _gyro(k, X)
+    m = 5 if use_velocity else 3
+    H = np.zeros((m, 8))
+    innov = np.zeros(m)
+    H[0, 0] = H[1, 1] = 1.0
+    innov[0], innov[1] = measured[0] - X[0], measured[1] - X[1]
+    if use_velocity:
+        H[2, 4] = H[3, 5] = 1.0
+        innov[2], innov[3] = measured[2] - X[4], measured[3] - X[5]
+    H[m - 1] = grad
+    innov[m - 1] = measured[4] - gyro
+    PHt = _matmul(P, H, True)
+    S = _matmul(H, PHt, False)
+    for i in range(m):
+        S[i, i] += variance[i] if i < m - 1 else variance[4]
+    Kt = _solve_spd(S, PHt.T.copy())                  # K^T = S^-1 (P H^T)^T
+    dx = np.zeros(8)
+    for i in range(8):
+        for j in range(m):
+            dx[i] += Kt[j, i] * innov[j]
+    return dx, P - _matmul(PHt, Kt, False)      # P - K S K^T = (I - K H) P: stays on the tangent space of P
+
+
+@compile_kernel
+def _locus(k, X, P):
+    """(d, sigma_d, dd/dt): d = det A / |A22 - A12| [m] at X, sigma from P (gradient of det A at fixed
+    |A22 - A12|, exact on the locus)."""
+    q11, q21 = X[0], X[1]
+    r1x, r1y, r2x, r2y, _, _, _, _ = _terms(k[0], k[1], k[2], X[2], X[3], math.cos(q11), math.sin(q11),
+                                           math.cos(q21), math.sin(q21), 0.0, 0.0, 0.0, 0.0)
+    l = k[0]
+    inv = 1.0 / math.hypot(r1x - r2x, r1y - r2y)
+    g = np.array((l * (math.sin(q11) * r2y + math.cos(q11) * r2x) * inv,
+                  -l * (math.cos(q21) * r1x + math.sin(q21) * r1y) * inv, (r2y - r1y) * inv, (r1x - r2x) * inv))
+    rate = g[0] * X[4] + g[1] * X[5] + g[2] * X[6] + g[3] * X[7]
+    var = 0.0
+    for i in range(4):
+        for j in range(4):
+            var += g[i] * P[i, j] * g[j]
+    return (r1x * r2y - r1y * r2x) * inv, math.sqrt(max(var, 0.0)), rate
+
+
+
 class StateEstimator:
     """EKF in (q11, q21, x, y) with the assembly mode tracked through Type 2 crossings.
 
@@ -152,18 +326,14 @@ class StateEstimator:
         if self.var_q <= 0.0 or self.var_gyro <= 0.0 or (self.use_joint_velocity and self.var_qd <= 0.0):
             raise EstimatorError("sensor noise model: encoder resolution/noise, velocity resolution/noise "
                                  "(when used) and imu_gyro_noise_std_rad_s must not all be zero")
-        self._inv_mass_floats = (1.0 / self.dyn.ZZ1, 1.0 / self.dyn.ZZ2, 1.0 / self.dyn.m, 1.0 / self.dyn.m)
+        self._k = kkt_kernels.model_constants(self.params, self.kin.base[0][0], self.kin.base[1][0])
+        inv_mass = (1.0 / self.dyn.ZZ1, 1.0 / self.dyn.ZZ2, 1.0 / self.dyn.m, 1.0 / self.dyn.m)
         force_var = (settings.torque_noise_std_Nm ** 2,) * 2 + (settings.platform_force_noise_std_N ** 2,) * 2
         #: M^-1 Sigma_F M^-1 (diagonal) [per s^4 in rad^2 or m^2]
-        self._accel_var = np.array([(mi * mi) * fv for mi, fv in zip(self._inv_mass_floats, force_var)])
-        rows = 5 if self.use_joint_velocity else 3
-        self._H = np.zeros((rows, 8))
-        self._H[0, 0] = self._H[1, 1] = 1.0
-        if self.use_joint_velocity:
-            self._H[2, 4] = self._H[3, 5] = 1.0
-            self._R = np.diag([self.var_q, self.var_q, self.var_qd, self.var_qd, self.var_gyro])
-        else:
-            self._R = np.diag([self.var_q, self.var_q, self.var_gyro])
+        self._accel_var = np.array([(mi * mi) * fv for mi, fv in zip(inv_mass, force_var)])
+        #: variances of (q11, q21, qd11, qd21, gyro) and the sample buffer in that order
+        self._variance = np.array((self.var_q, self.var_q, self.var_qd, self.var_qd, self.var_gyro))
+        self._measured = np.zeros(5)
         x0, y0 = float(start_position_m[0]), float(start_position_m[1])
         try:
             self.X = self.dyn.state_from_platform(x0, y0)
@@ -184,97 +354,32 @@ class StateEstimator:
         s = self.settings
         P = np.diag([self.var_q, self.var_q, s.initial_position_std_m ** 2, s.initial_position_std_m ** 2]
                     + [s.initial_velocity_std_mps ** 2 / self.l ** 2] * 2 + [s.initial_velocity_std_mps ** 2] * 2)
-        pi = np.array(self._projector())
-        Pi8 = np.zeros((8, 8))
-        Pi8[:4, :4] = Pi8[4:, 4:] = pi
-        return Pi8 @ P @ Pi8.T
-
-    def _projector(self) -> list:
-        """Pi = I - M^-1 G^T (G M^-1 G^T)^-1 G on (q11, q21, x, y) at X, G = [B A] (eq. 1): rows of floats."""
-        q11, q21, x, y = self.X[:4]
-        r1x, r1y, r2x, r2y, b1, b2, _, _ = self.kin.constraint_terms(x, y, q11, q21)
-        iz1, iz2, im, _ = self._inv_mass_floats
-        g = ((b1, 0.0, r1x, r1y), (0.0, b2, r2x, r2y))
-        s00 = b1 * b1 * iz1 + (r1x * r1x + r1y * r1y) * im
-        s01 = (r1x * r2x + r1y * r2y) * im
-        s11 = b2 * b2 * iz2 + (r2x * r2x + r2y * r2y) * im
-        det = s00 * s11 - s01 * s01
-        w00, w01, w11 = s11 / det, -s01 / det, s00 / det           # (G M^-1 G^T)^-1
-        minv = self._inv_mass_floats
-        rows = []
-        for i in range(4):
-            a0 = minv[i] * g[0][i]
-            a1 = minv[i] * g[1][i]
-            c0, c1 = a0 * w00 + a1 * w01, a0 * w01 + a1 * w11     # (M^-1 G^T W)_i
-            rows.append([(1.0 if i == j else 0.0) - c0 * g[0][j] - c1 * g[1][j] for j in range(4)])
-        return rows
-
-    def _transition_covariance(self, P: np.ndarray, h: float) -> np.ndarray:
-        """T P T^T + Pi8 Q Pi8^T with T = diag(Pi, Pi) [[I, h I], [0, I]]: one step of h [s] and the projection
-        onto the constraints' tangent space at X; Q = [[h^3/3, h^2/2], [h^2/2, h]] (x) q, the random
-        generalised force as continuous white acceleration (q = M^-1 Sigma_F M^-1 h, so the velocity
-        part is (h M^-1 sigma_F)^2 per step, and a velocity measurement leaves some position noise)."""
-        pi = np.array(self._projector())
-        T = np.zeros((8, 8))
-        T[:4, :4] = T[4:, 4:] = pi
-        T[:4, 4:] = pi * h
-        Qa = (pi * (self._accel_var * h)) @ pi.T
-        P = T @ P @ T.T + np.kron(np.array(((h ** 3 / 3.0, h * h / 2.0), (h * h / 2.0, h))), Qa)
-        return 0.5 * (P + P.T)
+        return _tangent_projection(self._k, self.X, P)
 
     def predict(self, torque: tuple[float, float], elapsed_s: float) -> None:
-        """Propagate X and P over ``elapsed_s`` under the applied ``torque`` [N m] (RK4 steps of at most
-        one control period, each followed by the projection onto the loop constraints)."""
+        """Propagate X and P over ``elapsed_s`` under the applied ``torque`` [N m]: RK4 steps of at most one
+        control period, each followed by the projection onto the loop constraints (dynamics.advance)."""
         steps = max(1, int(math.ceil(elapsed_s / self.dt - 1e-9)))
         h = elapsed_s / steps
         for _ in range(steps):
-            self.X = self.dyn.project(rk4_step(self.dyn, self.X, torque, h))
-            self.P = self._transition_covariance(self.P, h)
-
-    def _gyro_row(self) -> tuple[float, tuple]:
-        """theta1_dot = (x - A12) x (xd - dA12/dt) / l^2 at X and its gradient over X."""
-        q11, _, x, y, qd11, _, vx, vy = self.X
-        l = self.l
-        c1, s1 = math.cos(q11), math.sin(q11)
-        rx, ry = x - self.kin.base[0][0] - l * c1, y - l * s1
-        ux, uy = vx + l * s1 * qd11, vy - l * c1 * qd11
-        il2 = 1.0 / (l * l)
-        value = (rx * uy - ry * ux) * il2
-        grad = ((l * s1 * uy + l * c1 * ux + l * qd11 * (rx * s1 - ry * c1)) * il2, 0.0, uy * il2, -ux * il2,
-                (-rx * l * c1 - ry * l * s1) * il2, 0.0, -ry * il2, rx * il2)
-        return value, grad
+            self.X = self.dyn.advance(self.X, torque, h, 1)[0]
+            self.P = _covariance_predict(self._k, self.X, self.P, h, self._accel_var)
 
     def update(self, q_actuated, qd_actuated, gyro_z: float) -> None:
         """EKF update by the encoders (and their velocities when used) and the gyro."""
-        X = self.X
-        gyro, grad = self._gyro_row()
-        H = self._H
-        H[-1] = grad
+        m = self._measured
+        m[0], m[1], m[4] = q_actuated[0], q_actuated[1], gyro_z
         if self.use_joint_velocity:
-            innov = np.array((q_actuated[0] - X[0], q_actuated[1] - X[1], qd_actuated[0] - X[4],
-                              qd_actuated[1] - X[5], gyro_z - gyro))
-        else:
-            innov = np.array((q_actuated[0] - X[0], q_actuated[1] - X[1], gyro_z - gyro))
-        PHt = self.P @ H.T
-        K = np.linalg.solve(H @ PHt + self._R, PHt.T).T
-        dx = (K @ innov).tolist()
-        self.X = self.dyn.project(tuple(a + b for a, b in zip(X, dx)))
-        self.P = self.P - K @ PHt.T        # P - K S K^T = (I - K H) P: stays on the tangent space of P
+            m[2], m[3] = qd_actuated[0], qd_actuated[1]
+        dx, self.P = _update(self._k, self.X, self.P, m, self._variance, self.use_joint_velocity)
+        dx = dx.tolist()
+        X = self.X
+        self.X = self.dyn.project((X[0] + dx[0], X[1] + dx[1], X[2] + dx[2], X[3] + dx[3], X[4] + dx[4],
+                                   X[5] + dx[5], X[6] + dx[6], X[7] + dx[7]))
 
     def locus_distance(self) -> tuple[float, float, float]:
-        """(d, sigma_d, dd/dt): d = det A / |A22 - A12| [m], from X and P (gradient of det A at fixed |A22 - A12|)."""
-        q11, q21, x, y, qd11, qd21, vx, vy = self.X
-        r1x, r1y, r2x, r2y, _, _, _, _ = self.kin.constraint_terms(x, y, q11, q21)
-        l = self.l
-        ex, ey = r1x - r2x, r1y - r2y                    # A22 - A12
-        inv = 1.0 / math.hypot(ex, ey)
-        det = r1x * r2y - r1y * r2x
-        g = np.array((l * (math.sin(q11) * r2y + math.cos(q11) * r2x) * inv,
-                      -l * (math.cos(q21) * r1x + math.sin(q21) * r1y) * inv,
-                      (r2y - r1y) * inv, (r1x - r2x) * inv))
-        rate = float(g @ np.array(self.X[4:]))
-        std = math.sqrt(max(float(g @ self.P[:4, :4] @ g), 0.0))
-        return det * inv, std, rate
+        """(d, sigma_d, dd/dt): the signed distance d = det A / |A22 - A12| to the Type 2 locus [m] at X."""
+        return _locus(self._k, self.X, self.P)
 
     def _check_branch(self, q_actuated, d: float) -> None:
         """Outside the band: the estimate must agree with the direct kinematics of the measured q11, q21 on
@@ -320,12 +425,6 @@ class StateEstimator:
         self.estimate = Estimate(self.stamp_s, self.X, self.P, mode, d, d_std, d_rate, self.tracker.ambiguous,
                                  pos, vel)
         return self.estimate
-
-
-def _transition(h: float) -> np.ndarray:
-    F = np.eye(8)
-    F[:4, 4:] = np.eye(4) * h
-    return F
 
 
 # ---- analysis against the plant's truth (never an input of the estimator or the controllers) ----------
