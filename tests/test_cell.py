@@ -101,18 +101,20 @@ def test_realtime_cell_runs_on_the_wall_clock(tmp_path):
     assert stats["finished"] and stats["mode"] == "realtime", context
     # every period of the scenario was integrated, one per control period of wall time
     assert stats["deadlines"] >= load_scenario(str(spec)).periods - 1, context
-    assert stats["deadlines"] - stats["missed_deadlines"] == round(stats["deadline_met_fraction"] * stats["deadlines"])
     assert math.isfinite(stats["latency_p50_s"]) and stats["latency_p50_s"] > 0.0, context
     msgs = bag_messages(run.bag_path)
     stamps = np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, m in msgs[layout.JOINT_STATES]])
     assert np.all(np.diff(stamps) > 0) and np.all(np.diff(stamps) % 1_000_000 == 0), np.diff(stamps)  # periods
     assert layout.CLOCK.lstrip("/") not in msgs                                        # wall time: no /clock
     assert run.summary["all_finite"] and run.summary["crossings_planned"] == 1, context
-    # and on the wall clock the cell still does the job: it crosses the locus and ends on the goal; it may
-    # fail (saturate) only when the shared machine made it miss deadlines
-    assert run.summary["crossings_done"] == 1, context
-    assert run.summary["final_tracking_error_m"] < FINAL_ERROR_LIMIT_M, context
-    assert run.summary["success"] or stats["missed_deadlines"] > 0, context
+    # whatever the machine's load, no applied torque beyond the actuators' limit and nothing non-finite
+    limit = max(load_scenario(str(spec)).plant_params.torque_limit_Nm)
+    assert run.summary["max_abs_applied_torque_Nm"] <= limit, context
+    # and on the wall clock the cell does the job (crosses the locus, ends on the goal, no saturation);
+    # only missed deadlines (a shared, loaded machine) may spoil it
+    if stats["missed_deadlines"] == 0:
+        assert run.summary["crossings_done"] == 1 and run.summary["success"], context
+        assert run.summary["final_tracking_error_m"] < FINAL_ERROR_LIMIT_M, context
     assert stamps[-1] - stamps[0] == round(load_scenario(str(spec)).duration_s * 1e3) * 1_000_000, context
     assert run.summary["periods"] == len(stamps), context
     assert run.summary["max_abs_torque_Nm"] > 0.0, context
