@@ -157,6 +157,18 @@ def test_realtime_catch_up_after_a_stall_counts_every_period_and_is_bounded():
     assert s.realtime_tick(8 * MS + 2) == [(0.3, 0.0)] * 3    # the rest on the next tick, held
 
 
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_no_period_beyond_the_stop_time_is_integrated(mode):
+    s = StepScheduler(mode, MS, 1, lockstep_wait_ns=0)
+    s.stop_at(0.005)
+    publish(s, 0, 0)
+    torques = s.realtime_tick(50 * MS) if mode == "realtime" else \
+        [t for k in range(50) for t in s.lockstep_periods(k + 1)]
+    assert len(torques) == 5 and s.steps == 5 and s.finished
+    s.stop_at(0.0)
+    assert not s.finished                         # 0: no end
+
+
 def test_bad_scheduler_arguments_are_refused():
     with pytest.raises(ValueError, match="pipeline_periods"):
         StepScheduler("realtime", MS, 0)

@@ -164,6 +164,16 @@ class StepScheduler:
         self.answered: set[int] = set()                # sample indices whose answer arrived
         self.on_time: dict[int, tuple[float, float]] = {}   # sample index -> valid torque, not yet due
         self.wait_since_ns = 0          # lock-step: wall time the plant started waiting for its command
+        self.stop_steps: int | None = None   # periods of the whole run (None: no end)
+
+    def stop_at(self, stop_time_s: float) -> None:
+        """The run ends with the sample at ``stop_time_s`` (to half a period; 0: no end) [s]: no period
+        beyond it is integrated, not even in a real-time catch-up."""
+        self.stop_steps = math.ceil(stop_time_s / (self.period_ns * 1e-9) - 0.5) if stop_time_s > 0 else None
+
+    @property
+    def finished(self) -> bool:
+        return self.stop_steps is not None and self.steps >= self.stop_steps
 
     # ---- what the node reports -----------------------------------------------------------------
     def published(self, stamp: int, wall_ns: int) -> None:
@@ -228,6 +238,8 @@ class StepScheduler:
         """Lock-step: the period's torque when its command is there (or none can exist yet), or after
         ``lockstep_wait_ns`` without it (a missed period); else nothing (keep waiting)."""
         i = self._due_index()
+        if self.finished:
+            return []
         if i < 0 or i in self.on_time or wall_ns - self.wait_since_ns > self.lockstep_wait_ns:
             return [self._integrate_one()]
         return []
@@ -246,8 +258,10 @@ class StepScheduler:
         ``max_catch_up_periods``); a period whose command has not arrived is a missed deadline."""
         self.stats.add_period((wall_ns - self.last_tick_ns) * 1e-9)
         self.last_tick_ns = wall_ns
-        due = (wall_ns - self.wall_origin_ns) // self.period_ns - self.steps
-        return [self._integrate_one() for _ in range(int(min(max(due, 0), self.max_catch_up_periods)))]
+        due = min(max((wall_ns - self.wall_origin_ns) // self.period_ns - self.steps, 0), self.max_catch_up_periods)
+        if self.stop_steps is not None:
+            due = min(due, self.stop_steps - self.steps)
+        return [self._integrate_one() for _ in range(int(due))]
 
     def summary(self) -> dict:
         """Flat loop statistics (SI units) for diagnostics and the run summary."""

@@ -80,7 +80,7 @@ PARAMETERS = (
     ParameterSpec("graph_check_period_s", 0.1, "how often the publishers of `command` are checked [s]",
                   minimum=1e-3, maximum=60.0, read_only=True),
     ParameterSpec("diagnostics_period_s", 1.0, "period of the diagnostics message [s]", minimum=0.01, maximum=60.0),
-    ParameterSpec("diagnostics_event_interval_s", 0.01, "shortest interval between diagnostics sent at once for "
+    ParameterSpec("diagnostics_event_interval_s", 0.1, "shortest interval between diagnostics sent at once for "
                   "a watchdog change or a lock-step miss [s]", minimum=0.0, maximum=60.0, read_only=True),
     ParameterSpec("exit_after_finish_s", -1.0, "end the node this long after stop_time_s was reached [s] "
                   "(-1: keep running); the launch file shuts down when the plant exits",
@@ -117,6 +117,7 @@ class PlantNode(Node):
         self.scheduling = granted_scheduling(0).as_dict()   # what this process really runs with
         self.scheduling["requested_priority"] = p["realtime_priority"]
         self.stop_time_s = p["stop_time_s"]
+        self.scheduler.stop_at(self.stop_time_s)
         self.start_delay_ns = int(p["start_delay_s"] * 1e9)
         self.min_state_subscribers = p["min_state_subscribers"]
         self.recorder_node = p["recorder_node"]
@@ -158,6 +159,9 @@ class PlantNode(Node):
             self.watchdog.timeout_periods = int(value)
         elif name == "stop_time_s":
             self.stop_time_s = float(value)
+            self.scheduler.stop_at(self.stop_time_s)
+            if self.started and not self.finished and self.scheduler.finished:
+                self._finish()              # set below the plant's time: the run ends here
         elif name == "lockstep_wait_s":
             self.scheduler.lockstep_wait_ns = int(value * 1e9)
 
@@ -214,11 +218,15 @@ class PlantNode(Node):
         self.scheduler.published(self.sample_stamp_ns, time.monotonic_ns())
         self.pub_joints.publish(wire.encode_joint_state(stamp, joints.position, joints.velocity, joints.effort))
         self._imu_pending = (stamp, imu)
-        if self.stop_time_s > 0.0 and self.plant.time_s >= self.stop_time_s - 0.5 * self.plant.dt:
-            self._flush_imu()
-            self.finished = True
-            self.finished_wall_ns = time.monotonic_ns()
-            self.publish_diagnostics()
+        if self.scheduler.finished:
+            self._finish()
+
+    def _finish(self) -> None:
+        """The sample at stop_time_s is out: step no more, say so."""
+        self._flush_imu()
+        self.finished = True
+        self.finished_wall_ns = time.monotonic_ns()
+        self.publish_diagnostics()
 
     def _flush_imu(self) -> None:
         if self._imu_pending is not None:
@@ -237,11 +245,13 @@ class PlantNode(Node):
         for tau in torques:
             self.plant.step(tau)
         if self.watchdog.fault != was_fault:
-            if self.watchdog.fault:
+            if self.watchdog.fault:     # logs are slow (~0.1 ms): at most one per second on the path
                 self.get_logger().error(f"watchdog: no valid command for {self.watchdog.timeout_periods} "
-                                        "periods, torque zeroed")
+                                        f"periods, torque zeroed ({self.watchdog.faults_total} faults so far)",
+                                        throttle_duration_sec=1.0)
             else:
-                self.get_logger().info("watchdog: valid commands are back, fault cleared")
+                self.get_logger().info("watchdog: valid commands are back, fault cleared",
+                                       throttle_duration_sec=1.0)
             self._report_event()
         elif self.mode == "lockstep" and self.scheduler.stats.missed_deadlines != was_missed:
             self._report_event()            # a lock-step wait expired: say so now, not after the watchdog
