@@ -28,5 +28,6 @@ setup(
         "vc_controller = fivebar_control.nodes.vc_controller:main",
         "recorder = fivebar_control.nodes.recorder:main",
         "mechanism_publisher = fivebar_control.nodes.mechanism_publisher:main",
+        "state_estimator = fivebar_control.nodes.state_estimator:main",
     ]},
 )

@@ -359,7 +359,7 @@ class StateEstimator:
     def predict(self, torque: tuple[float, float], elapsed_s: float) -> None:
         """Propagate X and P over ``elapsed_s`` under the applied ``torque`` [N m]: RK4 steps of at most one
         control period, each followed by the projection onto the loop constraints (dynamics.advance)."""
-        steps = max(1, int(math.ceil(elapsed_s / self.dt - 1e-9)))
+        steps = max(1, int(math.ceil(elapsed_s / self.dt - 1e-6)))
         h = elapsed_s / steps
         for _ in range(steps):
             self.X = self.dyn.advance(self.X, torque, h, 1)[0]

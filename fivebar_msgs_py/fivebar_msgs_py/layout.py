@@ -52,6 +52,31 @@ DESIRED_FIELDS = ("x_m", "y_m", "vx_mps", "vy_mps", "ax_mps2", "ay_mps2",
 #: Supervisor output for one state sample.
 SUPERVISOR_FIELDS = ("inverse_condition", "sigma", "state_stamp_ns")
 
+# ---- actuated-only sensing (sensors.sensing: actuated_only) -------------------------------------
+#: Joints of the plant's JointState when only the actuated encoders exist (a DexTAR).
+ACTUATED_JOINT_NAMES = JOINT_NAMES[:2]
+#: sensor_msgs/JointState, JOINT_NAMES, from the state_estimator: the estimated joints (what the
+#: controllers take instead of joint_states when the estimator runs); effort = the applied torque.
+ESTIMATED_JOINT_STATES = "estimator/joint_states"
+#: std_msgs/Float64MultiArray, ESTIMATOR_FIELDS: the estimated platform state, its covariance and the
+#: tracked assembly mode, stamped with the joint_states sample it estimates.
+ESTIMATOR_STATE = "estimator/state"
+#: std_msgs/Float64MultiArray, TRUTH_FIELDS: the plant's noise-free state, FOR ANALYSIS ONLY (summaries,
+#: estimation error): no controller, supervisor or estimator may subscribe to it.
+PLANT_TRUTH = "plant/truth"
+ESTIMATION_MESSAGE_TYPES = {
+    ESTIMATED_JOINT_STATES: "sensor_msgs/msg/JointState",
+    ESTIMATOR_STATE: "std_msgs/msg/Float64MultiArray",
+    PLANT_TRUTH: "std_msgs/msg/Float64MultiArray",
+}
+#: covariance of (x, y, xd, yd) row-major; assembly mode +1 / -1; ambiguous 1 when a stop in the band
+#: leaves the side of the Type 2 locus unknown; signed distance to the locus d = det A / |A22 - A12|.
+ESTIMATOR_FIELDS = ("x_m", "y_m", "vx_mps", "vy_mps",
+                    *(f"cov_{a}_{b}" for a in ("x", "y", "vx", "vy") for b in ("x", "y", "vx", "vy")),
+                    "assembly_mode", "ambiguous", "locus_distance_m", "locus_distance_std_m", "state_stamp_ns")
+TRUTH_FIELDS = ("q11_rad", "q21_rad", "x_m", "y_m", "qd11_radps", "qd21_radps", "vx_mps", "vy_mps",
+                "assembly_mode", "stamp_ns")
+
 
 def array_stamp(stamp_ns: int) -> int:
     """A stamp [ns] as it survives a float64 array field (exact for sim time)."""

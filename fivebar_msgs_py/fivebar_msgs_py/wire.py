@@ -25,7 +25,8 @@ import struct
 
 from . import convert
 from .convert import MessageError
-from .layout import COMMAND_FIELDS, DESIRED_FIELDS, JOINT_NAMES, SUPERVISOR_FIELDS, WORLD_FRAME, array_stamp
+from .layout import (ACTUATED_JOINT_NAMES, COMMAND_FIELDS, DESIRED_FIELDS, JOINT_NAMES, SUPERVISOR_FIELDS,
+                     WORLD_FRAME, array_stamp)
 
 _LE = b"\x00\x01\x00\x00"          # CDR_LE encapsulation
 _U32 = struct.Struct("<I")
@@ -132,23 +133,24 @@ class _Writer:
 
 
 # ---- JointState ---------------------------------------------------------------------------------
-def _joint_state_layout():
-    """Constant blocks between the variable fields of a cell JointState (5 joints, frame WORLD_FRAME)."""
+def _joint_state_layout(names: tuple[str, ...] = JOINT_NAMES):
+    """Constant blocks between the variable fields of a cell JointState (``names``, frame WORLD_FRAME)."""
+    n = len(names)
     w = _Writer()
     w.buf += b"\x00" * 8                      # stamp
     w.string(WORLD_FRAME)
-    w.u32(len(JOINT_NAMES))
-    for name in JOINT_NAMES:
+    w.u32(n)
+    for name in names:
         w.string(name)
     cuts = [8]
     for _ in range(3):                         # position, velocity, effort
-        w.u32(len(JOINT_NAMES))
+        w.u32(n)
         w.align(8)
         cuts.append(len(w.buf))
-        w.buf += b"\x00" * (8 * len(JOINT_NAMES))
+        w.buf += b"\x00" * (8 * n)
     payload = bytes(w.buf)
-    blocks = [payload[cuts[0]:cuts[1]], payload[cuts[1] + 40:cuts[2]], payload[cuts[2] + 40:cuts[3]]]
-    fmt = "<iI" + "".join(f"{len(b)}s5d" for b in blocks)
+    blocks = [payload[cuts[0]:cuts[1]], payload[cuts[1] + 8 * n:cuts[2]], payload[cuts[2] + 8 * n:cuts[3]]]
+    fmt = "<iI" + "".join(f"{len(b)}s{n}d" for b in blocks)
     return struct.Struct(fmt), blocks
 
 
@@ -196,6 +198,59 @@ def decode_joint_state(data: bytes):
         convert.check_finite(values, f"joint_states.{field}")
         fields.append(values if order is None else tuple(values[i] for i in order))
     return array_stamp(stamp), fields[0], fields[1], fields[2]
+
+
+_AJS_STRUCT, _AJS_BLOCKS = _joint_state_layout(ACTUATED_JOINT_NAMES)
+_AJS_SIZE, _AJS_CONST = 4 + _AJS_STRUCT.size, tuple(_AJS_BLOCKS)
+
+
+def encode_actuated_joint_state(stamp_ns: int, position, velocity, effort) -> bytes:
+    """Serialized JointState of the actuated joints only (ACTUATED_JOINT_NAMES: sensors.sensing actuated_only)."""
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    b1, b2, b3 = _AJS_BLOCKS
+    return _LE + _AJS_STRUCT.pack(sec, nsec, b1, float(position[0]), float(position[1]), b2, float(velocity[0]),
+                                  float(velocity[1]), b3, float(effort[0]), float(effort[1]))
+
+
+def decode_actuated_joint_state(data: bytes):
+    """(stamp_ns, position[2], velocity[2], effort[2]) of q11, q21 from any JointState that has them (the
+    bytes of :func:`encode_actuated_joint_state` with one unpack, others walked), validated."""
+    if len(data) == _AJS_SIZE and data[:4] == _LE:
+        v = _AJS_STRUCT.unpack_from(data, 4)
+        if (v[2], v[5], v[8]) == _AJS_CONST:
+            for field, values in zip(_JOINT_FIELDS, (v[3:5], v[6:8], v[9:11])):
+                convert.check_finite(values, f"joint_states.{field}")
+            return array_stamp(v[0] * 1_000_000_000 + v[1]), v[3:5], v[6:8], v[9:11]
+    r = CdrReader(data)
+    stamp = r.stamp_ns()
+    r.raw_string()                                       # frame_id
+    names = tuple(r.raw_string() for _ in range(r.u32()))
+    try:
+        order = [names.index(n.encode()) for n in ACTUATED_JOINT_NAMES]
+    except ValueError:
+        raise MessageError(f"joint_states: joints {[n.decode('utf-8', 'replace') for n in names]} lack the "
+                           f"actuated {list(ACTUATED_JOINT_NAMES)}") from None
+    fields = []
+    for field in _JOINT_FIELDS:
+        values = r.doubles(f"joint_states.{field}")
+        if len(values) != len(names):
+            raise MessageError(f"joint_states.{field}: {len(values)} values for {len(names)} joints")
+        picked = tuple(values[i] for i in order)
+        convert.check_finite(picked, f"joint_states.{field}")
+        fields.append(picked)
+    return array_stamp(stamp), fields[0], fields[1], fields[2]
+
+
+def decode_imu(data: bytes):
+    """(stamp_ns, angular_velocity[3] [rad/s], linear_acceleration[3] [m/s^2]) of a sensor_msgs/Imu, validated."""
+    r = CdrReader(data)
+    stamp = r.stamp_ns()
+    r.raw_string()                                       # frame_id
+    values = r.unpack("d", 8, 4 + 9 + 3 + 9 + 3)       # orientation, its covariance, rate, its covariance, accel
+    rate, accel = values[13:16], values[25:28]
+    convert.check_finite(rate, "imu.angular_velocity")
+    convert.check_finite(accel, "imu.linear_acceleration")
+    return array_stamp(stamp), rate, accel
 
 
 # ---- Float64MultiArray --------------------------------------------------------------------------

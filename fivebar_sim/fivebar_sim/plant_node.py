@@ -1,7 +1,9 @@
 """`plant` node: the emulated five-bar on topics, a shell over FiveBarPlant and loop.StepScheduler.
 
-Publishes joint_states (JointState: q11, q21, q12, q22, q13; effort = applied torque), imu and, in
-lock-step, /clock; takes the torque command (Float64MultiArray, fivebar_msgs_py.layout.COMMAND_FIELDS).
+Publishes joint_states (JointState: q11, q21, q12, q22, q13; with sensors.sensing actuated_only q11, q21
+only; effort = applied torque), imu and, in lock-step, /clock; with actuated_only also plant/truth (the
+noise-free state, for analysis only: no controller subscribes) and the IMU at once (the state estimator
+needs it to answer the sample); takes the torque command (Float64MultiArray, fivebar_msgs_py.layout.COMMAND_FIELDS).
 The stepping protocol (lock-step or real time, pipeline depth ``pipeline_periods``, which command
 counts) is the scheduler's; this node wires its timers and topics to it:
 
@@ -139,6 +141,9 @@ class PlantNode(Node):
 
         self.pub_joints = self.create_publisher(JointState, layout.JOINT_STATES, qos.STREAM)
         self.pub_imu = self.create_publisher(Imu, layout.IMU, qos.STREAM)
+        self.actuated_only = self.params.sensing == "actuated_only"
+        self.pub_truth = self.create_publisher(Float64MultiArray, layout.PLANT_TRUTH, qos.STREAM) \
+            if self.actuated_only else None
         self.pub_clock = self.create_publisher(Clock, layout.CLOCK, qos.CLOCK) if self.mode == "lockstep" else None
         self.pub_diag = self.create_publisher(DiagnosticArray, layout.DIAGNOSTICS, qos.STREAM)
         self.inputs = InputGuard(self)
@@ -216,8 +221,18 @@ class PlantNode(Node):
             self.pub_clock.publish(wire.encode_clock(stamp))
         self.sample_stamp_ns = array_stamp(stamp)
         self.scheduler.published(self.sample_stamp_ns, time.monotonic_ns())
-        self.pub_joints.publish(wire.encode_joint_state(stamp, joints.position, joints.velocity, joints.effort))
         self._imu_pending = (stamp, imu)
+        if self.actuated_only:
+            self.pub_joints.publish(wire.encode_actuated_joint_state(stamp, joints.position, joints.velocity,
+                                                                     joints.effort))
+            self._flush_imu()
+            t = self.plant.truth()
+            pos, vel = t.joint_position, t.joint_velocity
+            self.pub_truth.publish(wire.encode_array((pos[0], pos[1], *t.platform_position, vel[0], vel[1],
+                                                      *t.platform_velocity, t.assembly_mode, self.sample_stamp_ns),
+                                                     layout.TRUTH_FIELDS))
+        else:
+            self.pub_joints.publish(wire.encode_joint_state(stamp, joints.position, joints.velocity, joints.effort))
         if self.scheduler.finished:
             self._finish()
 

@@ -31,6 +31,13 @@ MODEL_PARAMETERS = tuple(
           for key in MODEL_ERROR_KEYS)
 
 
+#: Where a control node takes its state samples (JointState, layout.JOINT_NAMES): the plant's joint_states,
+#: or the state estimator's estimate when the plant senses the actuated joints only (sensors.sensing).
+STATE_TOPIC = ParameterSpec("state_topic", layout.JOINT_STATES, "topic of the state samples: joint_states, or "
+                            f"{layout.ESTIMATED_JOINT_STATES} when the state estimator runs", read_only=True,
+                            choices=(layout.JOINT_STATES, layout.ESTIMATED_JOINT_STATES))
+
+
 def node_model(node: Node, values: dict) -> FiveBarParameters:
     """The controller's model from the node's ``model.*`` and ``model_error.*`` parameter values."""
     try:
@@ -67,8 +74,8 @@ class StampJoin:
 
 
 class SampleJoinNode(Node):
-    """A node that acts once per state sample, when joint_states and its other inputs of the same stamp
-    have all arrived. Subclasses subscribe through ``self.inputs`` (:class:`InputGuard`), call
+    """A node that acts once per state sample, when the state (joint_states, or the estimate: parameter
+    ``state_topic``) and its other inputs of the same stamp have all arrived. Subclasses subscribe through ``self.inputs`` (:class:`InputGuard`), call
     ``offer(stamp, key, value)`` from their handlers and implement ``on_sample(stamp, parts)``; a sample
     that cannot be decoded or evaluated is refused, counted per reason, reported on `diagnostics` and
     produces no output. The per-period topics are taken and sent serialized (:mod:`fivebar_msgs_py.wire`)."""
@@ -77,7 +84,8 @@ class SampleJoinNode(Node):
         super().__init__(name, **kwargs)
         self.join = StampJoin(keys)
         self.inputs = InputGuard(self)
-        self.inputs.subscribe(JointState, layout.JOINT_STATES, self._on_state, qos.STREAM)
+        state_topic = declare_parameters(self, (STATE_TOPIC,))[STATE_TOPIC.name]
+        self.inputs.subscribe(JointState, state_topic, self._on_state, qos.STREAM)
 
     def offer(self, stamp: int, key: str, value) -> None:
         parts = self.join.add(stamp, key, value)

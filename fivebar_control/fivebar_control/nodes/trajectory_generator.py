@@ -37,7 +37,7 @@ from ..planner import Planner
 from ..replan import Recovery
 from ..scenario import ScenarioError, check_segment_durations, check_waypoints
 from ..trajectory import TrajectoryError
-from .common import MODEL_PARAMETERS, PAPER_DEFAULTS, node_model
+from .common import MODEL_PARAMETERS, PAPER_DEFAULTS, STATE_TOPIC, node_model
 
 _DEFAULTS = PAPER_DEFAULTS["trajectory_generator"]
 PARAMETERS = (
@@ -52,6 +52,7 @@ PARAMETERS = (
                             "goals at rest in its VC band, 1/cond(A) < 2 eps + margin, are refused"),
     ParameterSpec.from_rule(rules.CONTROL_PERIOD_S, 1e-3, read_only=True),
     ParameterSpec.from_rule(rules.STOP_TIME_S, 0.0, read_only=True),
+    STATE_TOPIC,
 ) + MODEL_PARAMETERS
 
 
@@ -91,7 +92,7 @@ class TrajectoryGeneratorNode(Node):
         self.pub_desired = self.create_publisher(Float64MultiArray, layout.DESIRED_MOTION, qos.STREAM)
         self.pub_path = self.create_publisher(PoseArray, layout.PLANNED_PATH, qos.LATCHED)
         self.inputs = InputGuard(self)
-        self.inputs.subscribe(JointState, layout.JOINT_STATES, self._on_state, qos.STREAM)
+        self.inputs.subscribe(JointState, values[STATE_TOPIC.name], self._on_state, qos.STREAM)
         self.inputs.subscribe(PointStamped, layout.GOAL, self._on_goal, qos.STREAM)
         self.inputs.subscribe(DiagnosticArray, layout.DIAGNOSTICS, self._on_diagnostics, qos.STREAM)
         self._publish_plan(0)
