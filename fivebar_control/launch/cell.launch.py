@@ -17,7 +17,9 @@ from pathlib import Path
 
 import yaml
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
+from launch.event_handlers import OnProcessExit
+from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration, PythonExpression
 from launch_ros.actions import Node
 
@@ -32,11 +34,19 @@ NODES = (
     ("fivebar_control", "mechanism_publisher", "mechanism_publisher"),
 )
 MODES = ("lockstep", "realtime")
+#: The plant ends this long after the scenario's stop time [s] (the recorder has the last messages by
+#: then); its exit shuts the launch down, and Ctrl-C or the end stop every node with SIGINT.
+EXIT_AFTER_FINISH_S = 1.0
+#: Nodes restarted when they die, as `fivebar cell --processes` does (fivebar_control.cell.RESTARTABLE):
+#: the plant's watchdog zeroes the torque meanwhile; a new plant or recorder would restart the run.
+RESPAWN_DELAY_S = 0.5
+RESPAWN_MAX_RETRIES = 3
 
 
 def _cell_nodes(context, *args, **kwargs):
-    """The Node actions of the cell, with parameters computed from the scenario once the arguments are known."""
-    from fivebar_control.cell import default_bag_path, node_parameters
+    """The Node actions of the cell, with parameters computed from the scenario once the arguments are known,
+    and the shutdown of the launch when the plant exits."""
+    from fivebar_control.cell import RESTARTABLE, default_bag_path, node_parameters
     from fivebar_control.scenario import load_scenario
 
     mode = LaunchConfiguration("mode").perform(context)
@@ -55,9 +65,15 @@ def _cell_nodes(context, *args, **kwargs):
         values = dict(params[name])
         if name != "plant":
             values["use_sim_time"] = use_sim_time
+        else:
+            values["exit_after_finish_s"] = EXIT_AFTER_FINISH_S
+        respawn = {"respawn": True, "respawn_delay": RESPAWN_DELAY_S, "respawn_max_retries": RESPAWN_MAX_RETRIES} \
+            if name in RESTARTABLE else {}
         nodes.append(Node(package=package, executable=executable, name=name, namespace=namespace,
-                          parameters=[values], output="screen", emulate_tty=True))
-    return nodes
+                          parameters=[values], output="screen", emulate_tty=True, **respawn))
+    plant = nodes[[n for _, _, n in NODES].index("plant")]
+    return nodes + [RegisterEventHandler(OnProcessExit(
+        target_action=plant, on_exit=[EmitEvent(event=Shutdown(reason="the plant finished the scenario"))]))]
 
 
 def generate_launch_description() -> LaunchDescription:
