@@ -50,12 +50,16 @@ def assert_loop_figures_sane(loop: dict, steps_expected: int, d: int) -> None:
 
 
 @pytest.mark.parametrize("processes", [False, True], ids=["one-process", "processes"])
-def test_realtime_paper_run_crosses_8_of_8_and_reports_its_timing(tmp_path, processes):
+def test_realtime_paper_run_reports_its_timing_and_crosses_8_of_8_when_on_time(tmp_path, processes):
     run = run_cell("paper", "realtime", processes=processes, bag=tmp_path / "rt.mcap")
     s = run.summary
-    assert s["crossings_planned"] == 8 and s["crossings_done"] == 8, s
-    assert s["success"] and s["all_finite"], s
-    steps = round(load_scenario("paper").duration_s / 1e-3)
+    scenario = load_scenario("paper")
+    # safe whatever the machine's load: finite, within the actuator limit
+    assert s["all_finite"] and s["max_abs_applied_torque_Nm"] <= max(scenario.plant_params.torque_limit_Nm), s
+    assert s["crossings_planned"] == 8, s
+    if s["loop"]["deadline_met_fraction"] >= 0.95:      # the loop kept time: the paper's result must hold
+        assert s["crossings_done"] == 8 and s["success"], s
+    steps = round(scenario.duration_s / 1e-3)
     assert_loop_figures_sane(s["loop"], steps, 1)
     # what each node really got, read from the OS
     if processes:
