@@ -92,7 +92,7 @@ def check_outputs(published, torque_limit) -> None:
             assert abs(effort[0]) <= torque_limit[0] + 1e-12 and abs(effort[1]) <= torque_limit[1] + 1e-12
 
 
-@pytest.mark.parametrize("name", [n for n in NODES if n != "recorder"])  # the recorder: H1 codec
+@pytest.mark.parametrize("name", list(NODES))
 @SETTINGS
 @given(payloads=st.lists(st.tuples(st.integers(min_value=0, max_value=1 << 10), PAYLOADS), min_size=1,
                          max_size=8))
@@ -136,7 +136,11 @@ def test_fuzz_core_path_never_answers_a_refused_sample(graph, name, position, ve
         if topic == layout.PLANNED_PATH:
             continue
         values = wire.decode_array(msg)
-        assert int(values[-1]) == stamp, (topic, values)
+        if topic == layout.DESIRED_MOTION:      # for the sample, or announced for the next one on its grid
+            ahead = int(values[-1]) - stamp
+            assert ahead == 0 or 0.5 * node.period_ns <= ahead <= 1.5 * node.period_ns, (topic, values)
+        else:
+            assert int(values[-1]) == stamp, (topic, values)
         if topic == layout.COMMAND:
             assert all(map(math.isfinite, values[:2])), values
 
