@@ -82,7 +82,10 @@ def test_signals_end_the_cell_cleanly_mid_run(tmp_path, processes, sig, group, t
     proc, out, err = start(args, tmp_path, "cell")
     try:
         wait_for(tmp_path / "cell.err", "recording")
-        time.sleep(3.0 if processes else 1.5)                 # the plant is stepping by then
+        t_end = time.monotonic() + 60.0
+        while not (bag.exists() and bag.stat().st_size > 20_000) and time.monotonic() < t_end:
+            time.sleep(0.05)                                   # the recorder writes the plant's samples
+        time.sleep(0.5)
         assert proc.poll() is None, "the run ended before the signal"
         t0 = deliver(proc, sig, group, times)
         code = proc.wait(timeout=STOP_BOUND_S + 20.0)

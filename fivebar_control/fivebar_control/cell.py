@@ -341,10 +341,17 @@ def run_cell(scenario: str | Path | Scenario, mode: str = "lockstep", *, process
         stats, counts = run_processes(scenario, params, timeout_s)
     else:
         stats, counts = run_in_process(scenario, params, mode, executor, timeout_s)
-    from .bag.reader import read_run
+    from .bag.reader import BagError, read_run
     from .metrics import summarize
-    record, info = read_run(bag_path)
+    events = {k: stats[k] for k in RUN_EVENTS if k in stats}
+    try:
+        record, info = read_run(bag_path)
+    except BagError:
+        if "interrupted_by" not in stats:
+            raise
+        # stopped before the first sample reached the bag: what ran is the start-up only
+        return CellRun({"scenario": scenario.name, "mode": mode, "periods": 0, **events}, bag_path, stats, counts)
     summary = {"scenario": scenario.name, "mode": mode,
                **summarize(record, scenario.plant_params, scenario.planned_crossings(), scenario.controller),
-               "loop": loop_summary(stats), **{k: stats[k] for k in RUN_EVENTS if k in stats}}
+               "loop": loop_summary(stats), **events}
     return CellRun(summary, bag_path, stats, counts or dict(info.get("counts", {})))
