@@ -40,6 +40,11 @@ NODES = {
     "supervisor": ("fivebar_control.nodes.supervisor", "SupervisorNode", "main"),
     "plant": ("fivebar_sim.plant_node", "PlantNode", "main"),
 }
+#: The state estimator: started, and the control nodes fed from it (their state_topic), when the plant
+#: senses the actuated joints only (sensors.sensing: actuated_only; :func:`cell_nodes`).
+ESTIMATOR_NODE = {"state_estimator": ("fivebar_control.nodes.state_estimator", "StateEstimatorNode", "main")}
+#: Nodes whose state samples come from the estimator when it runs.
+ESTIMATE_READERS = ("trajectory_generator", "ctc_controller", "vc_controller", "supervisor", "mechanism_publisher")
 MODES = ("lockstep", "realtime")
 #: Nodes a --processes cell restarts when they die (the plant's watchdog holds the robot meanwhile);
 #: a new plant would restart the physics and a new recorder would refuse the existing bag.
@@ -47,6 +52,7 @@ RESTARTABLE = ("trajectory_generator", "ctc_controller", "vc_controller", "super
 #: What happened to the run itself, in its summary: the signal that ended it early, node restarts.
 RUN_EVENTS = ("interrupted_by", "supervision")
 STATE_SUBSCRIBERS = 5  # trajectory_generator, ctc, vc, supervisor, recorder
+ACTUATED_ONLY_STATE_SUBSCRIBERS = 2  # state_estimator, recorder
 #: Wall time the plant waits after the graph has matched, before its first sample [s]: one process
 #: matches at once; separate processes need imports and discovery to settle (first message 0.4-0.6 s).
 START_DELAY_S = {"one process": 0.2, "processes": 1.0}
@@ -64,8 +70,8 @@ SETTLE_S = 0.1
 BAG_NAME_CHARACTERS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_.")
 #: SCHED_FIFO priority of a real-time cell's nodes (ros2_control's convention): --rt-priority P (default
 #: realtime.DEFAULT_RT_PRIORITY) plus the node's offset; the control path is high, whatever only watches (recorder, drawing) stays normal.
-RT_PRIORITY_OFFSETS = {"plant": 0, "ctc_controller": -1, "vc_controller": -1, "supervisor": -1,
-                       "trajectory_generator": -2}
+RT_PRIORITY_OFFSETS = {"plant": 0, "state_estimator": -1, "ctc_controller": -1, "vc_controller": -1,
+                       "supervisor": -1, "trajectory_generator": -2}
 
 
 def ros_environment() -> dict[str, str]:
@@ -77,6 +83,11 @@ def ros_environment() -> dict[str, str]:
     env.setdefault("ROS_DOMAIN_ID", "61")
     env.update(profile_environment(env))
     return env
+
+
+def cell_nodes(scenario: Scenario) -> dict:
+    """The nodes of a run: :data:`NODES`, and the state estimator when the plant senses the actuated joints only."""
+    return {**NODES, **ESTIMATOR_NODE} if scenario.plant_params.sensing == "actuated_only" else NODES
 
 
 @dataclasses.dataclass
@@ -98,6 +109,15 @@ def node_parameters(scenario: Scenario, mode: str, bag_path: Path, processes: bo
         params[name] = {**params.get(name, {}), **extra}
     params["plant"].update(mode=mode, min_state_subscribers=STATE_SUBSCRIBERS,
                            start_delay_s=START_DELAY_S["processes" if processes else "one process"])
+    if "state_estimator" in cell_nodes(scenario):
+        plant = params["plant"]
+        params["state_estimator"].update(start_x_m=plant["start_x_m"], start_y_m=plant["start_y_m"],
+                                         control_period_s=scenario.control_period_s,
+                                         **{k: v for k, v in params["supervisor"].items()
+                                            if k.startswith(("model.", "model_error."))})
+        for name in ESTIMATE_READERS:
+            params[name] = {**params.get(name, {}), "state_topic": layout.ESTIMATED_JOINT_STATES}
+        plant["min_state_subscribers"] = ACTUATED_ONLY_STATE_SUBSCRIBERS
     metadata = yaml.safe_dump({"scenario": dict(scenario.source), "scenario_name": scenario.name, "mode": mode,
                                "controller": scenario.controller,
                                "parameters": scenario.plant_params.to_mapping(),
@@ -182,7 +202,7 @@ def _run_in_process(scenario: Scenario, params: dict[str, dict], mode: str, exec
     nodes = {}
     with StopRequest() as stop:     # from here on SIGINT/SIGTERM (any number) only end the stepping early
         try:
-            for name, (module, cls, _) in NODES.items():
+            for name, (module, cls, _) in cell_nodes(scenario).items():
                 overrides = [Parameter(k, value=v) for k, v in params[name].items()]
                 nodes[name] = _import(module, cls)(context=context, parameter_overrides=overrides)
             ex = make_executor(executor, context)
@@ -225,7 +245,7 @@ def run_processes(scenario: Scenario, params: dict[str, dict], timeout_s: float 
         params_file = f.name
     write_parameter_file(params, Path(params_file))
     commands = {name: node_command(module, func, ["-r", f"__node:={name}", "--params-file", params_file])
-                for name, (module, _, func) in NODES.items()}
+                for name, (module, _, func) in cell_nodes(scenario).items()}
     procs = ProcessSupervisor(commands, env, restartable=RESTARTABLE)
     context = Context()
     rclpy.init(context=context, args=[])
@@ -272,7 +292,7 @@ def realtime_parameters(scenario: Scenario, mode: str, rt_priority: int, pipelin
     desired motion that the trajectory generator publishes one period ahead."""
     rt_priority = SchedulingRequest(rt_priority).priority     # refused outside 0..MAX_PRIORITY
     out = {}
-    for name in NODES:
+    for name in cell_nodes(scenario):
         offset = RT_PRIORITY_OFFSETS.get(name)
         on = mode == "realtime" and rt_priority > 0 and offset is not None
         out[name] = {"realtime_priority": max(rt_priority + offset, 1) if on else 0}
@@ -335,6 +355,10 @@ def run_cell(scenario: str | Path | Scenario, mode: str = "lockstep", *, process
         scenario = load_scenario(scenario)
     if controller:
         scenario = scenario.with_controller(controller)
+    if "state_estimator" in cell_nodes(scenario):
+        raise ValueError("sensing: actuated_only runs headless (fivebar sim) and on the node graph (the nodes of "
+                         "cell_nodes, tests/test_estimator_cell.py), but `fivebar cell` summarises from the bag, "
+                         "whose reader takes five-joint joint_states: not yet for actuated-only sensing")
     bag_path = prepare_bag_path(bag if bag else default_bag_path(scenario, mode), overwrite or not bag)
     params = node_parameters(scenario, mode, bag_path, processes, rt_priority, pipeline_periods)
     if processes:

@@ -360,7 +360,8 @@ class StateEstimator:
         """Propagate X and P over ``elapsed_s`` under the applied ``torque`` [N m]: RK4 steps of at most one
         control period, each followed by the projection onto the loop constraints (dynamics.advance)."""
         steps = max(1, int(math.ceil(elapsed_s / self.dt - 1e-6)))
-        h = elapsed_s / steps
+        # whole periods step by exactly dt, however the stamps were rounded (sim seconds or ns differences)
+        h = self.dt if abs(elapsed_s - steps * self.dt) <= 1e-6 * self.dt else elapsed_s / steps
         for _ in range(steps):
             self.X = self.dyn.advance(self.X, torque, h, 1)[0]
             self.P = _covariance_predict(self._k, self.X, self.P, h, self._accel_var)
