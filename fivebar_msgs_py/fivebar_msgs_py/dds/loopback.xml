@@ -17,6 +17,9 @@
         <interfaceWhiteList>
           <address>127.0.0.1</address>
         </interfaceWhiteList>
+        <!-- localhost discovery probes this many participant ports: one per process of a cell and then
+             some (a restarted node gets a new participant id); rmw_fastrtps uses 32 for LOCALHOST -->
+        <maxInitialPeersRange>32</maxInitialPeersRange>
       </transport_descriptor>
     </transport_descriptors>
     <participant profile_name="fivebar_loopback" is_default_profile="true">
