@@ -138,3 +138,16 @@ def test_settings_are_checked():
         EstimatorSettings(hysteresis_m=-1.0)
     with pytest.raises(EstimatorError, match="start position"):
         StateEstimator(ACTUATED, (0.0, 0.5))
+
+
+def test_outside_the_band_the_estimate_keeps_to_the_direct_kinematics_of_the_tracked_branch():
+    """Started with the wrong assembly mode 20 mm from the locus: the check against the direct kinematics
+    of the tracked branch re-anchors the estimate there and counts it, instead of drifting silently."""
+    plant = FiveBarPlant(ACTUATED, (0.0, 0.12))
+    true_mode = plant.truth().assembly_mode
+    estimator = StateEstimator(ACTUATED, (0.0, 0.12), initial_mode=-true_mode)
+    estimates, _ = feed(plant, estimator, 5)
+    assert estimator.consistency_failures >= 1 and estimator.tracker.crossings == 0
+    q11, q21 = estimates[-1].state[:2]
+    fx, fy = estimator.kin.forward_kinematics(q11, q21, -true_mode)
+    assert math.hypot(fx - estimates[-1].state[2], fy - estimates[-1].state[3]) < 1e-5

@@ -382,22 +382,24 @@ class StateEstimator:
         """(d, sigma_d, dd/dt): the signed distance d = det A / |A22 - A12| to the Type 2 locus [m] at X."""
         return _locus(self._k, self.X, self.P)
 
-    def _check_branch(self, q_actuated, d: float) -> None:
+    def _check_branch(self, q_actuated, d: float) -> bool:
         """Outside the band: the estimate must agree with the direct kinematics of the measured q11, q21 on
         the tracked mode's branch; if it does not, it is re-anchored there with its initial covariance
-        (counted, never silent)."""
+        (counted, never silent). Returns whether it was re-anchored."""
         if abs(d) <= self.settings.consistency_band_m:
-            return
+            return False
         try:
             fx, fy = self.kin.forward_kinematics(q_actuated[0], q_actuated[1], self.tracker.mode)
         except UnreachableError:
             self.consistency_failures += 1
-            return
-        if math.hypot(fx - self.X[2], fy - self.X[3]) > self.settings.consistency_gate_m:
-            self.consistency_failures += 1
-            X = self.X
-            self.X = self.dyn.project((float(q_actuated[0]), float(q_actuated[1]), fx, fy, *X[4:]))
-            self.P = self._initial_covariance()
+            return False
+        if math.hypot(fx - self.X[2], fy - self.X[3]) <= self.settings.consistency_gate_m:
+            return False
+        self.consistency_failures += 1
+        X = self.X
+        self.X = self.dyn.project((float(q_actuated[0]), float(q_actuated[1]), fx, fy, *X[4:]))
+        self.P = self._initial_covariance()
+        return True
 
     # ---- one sample ---------------------------------------------------------------------------
     def step(self, stamp_s: float, q_actuated, qd_actuated, gyro_z: float, applied_torque) -> Estimate:
@@ -420,7 +422,8 @@ class StateEstimator:
         self.periods += 1
         self.update(values[1:3], values[6:8] if self.use_joint_velocity else None, values[3])
         d, d_std, d_rate = self.locus_distance()
-        self._check_branch(values[1:3], d)
+        if self._check_branch(values[1:3], d):
+            d, d_std, d_rate = self.locus_distance()
         mode = self.tracker.update(d, d_std, d_rate)
         pos, vel, _, _, _ = self.dyn.joints(self.X, (0.0, 0.0, 0.0, 0.0))
         self.estimate = Estimate(self.stamp_s, self.X, self.P, mode, d, d_std, d_rate, self.tracker.ambiguous,
