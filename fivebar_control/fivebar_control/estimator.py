@@ -42,6 +42,8 @@ from fivebar_sim.parameters import FiveBarParameters
 
 #: Field names of the estimated state vector X (SI units).
 STATE_FIELDS = ("q11", "q21", "x", "y", "qd11", "qd21", "xd", "yd")
+#: Index arrays of the (x, y, xd, yd) block of the covariance.
+_PLATFORM_ROWS, _PLATFORM_COLUMNS = np.array([2, 3, 6, 7])[:, None], np.array([2, 3, 6, 7])[None, :]
 
 
 class EstimatorError(ValueError):
@@ -91,8 +93,7 @@ class Estimate(typing.NamedTuple):
 
     def platform_covariance(self) -> np.ndarray:
         """Covariance of (x, y, xd, yd) [m, m/s] (4 x 4, full rank)."""
-        i = (2, 3, 6, 7)
-        return self.covariance[np.ix_(i, i)]
+        return self.covariance[_PLATFORM_ROWS, _PLATFORM_COLUMNS]
 
 
 class AssemblyModeTracker:
