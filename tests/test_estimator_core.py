@@ -58,13 +58,16 @@ def test_covariance_grows_in_prediction_and_shrinks_under_measurements(start):
     assert np.max(np.abs(G @ estimator.P[:4, :4])) < 1e-9 * np.max(np.abs(estimator.P[:4, :4])) * np.max(np.abs(G))
 
 
-def test_a_free_crossing_at_known_velocity_is_tracked():
-    """The platform coasts through the locus along t_s = (0, 1) at 0.3 m/s (zero torque): the encoders
-    cannot see the crossing, the gyro and the dynamics do; the mode flips once, when the truth has."""
-    start_y = Y_LOCUS + 0.004
-    plant = FiveBarPlant(ACTUATED, (0.0, start_y), start_velocity_mps=(0.0, -0.3))
+@pytest.mark.parametrize("speed, offset", [(0.3, 0.004), (2.0, 0.00475)])
+def test_a_free_crossing_at_known_velocity_is_tracked(speed, offset):
+    """The platform coasts through the locus along t_s = (0, 1) (zero torque): the encoders cannot see the
+    crossing, the gyro and the dynamics do; the mode flips once, when the truth has -- also at 2 m/s,
+    where the first sample past the locus is already outside the +-1 mm band (the direct-kinematics
+    check must run on the new branch)."""
+    start_y = Y_LOCUS + offset
+    plant = FiveBarPlant(ACTUATED, (0.0, start_y), start_velocity_mps=(0.0, -speed))
     estimator = StateEstimator(ACTUATED, (0.0, start_y))
-    estimator.X = plant.dyn.state_from_platform(0.0, start_y, 0.0, -0.3)   # a known velocity at the start
+    estimator.X = plant.dyn.state_from_platform(0.0, start_y, 0.0, -speed)   # a known velocity at the start
     estimates, truths = feed(plant, estimator, 30)
     true_modes = np.array([t.assembly_mode for t in truths])
     assert np.count_nonzero(np.diff(true_modes)) == 1                      # the truth crosses once
@@ -73,6 +76,7 @@ def test_a_free_crossing_at_known_velocity_is_tracked():
     outside = np.abs(d_true) > 1e-3
     assert np.array_equal(modes[outside], true_modes[outside])
     assert estimator.tracker.crossings == 1 and not any(e.ambiguous for e in estimates)
+    assert estimator.consistency_failures == 0
     # the crossing speed along t_s is seen (not from qd: A t_s = 0 there)
     at_locus = int(np.argmin(np.abs(d_true)))
     assert estimates[at_locus].state[7] == pytest.approx(truths[at_locus].platform_velocity[1], abs=3e-3)

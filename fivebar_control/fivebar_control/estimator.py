@@ -63,7 +63,8 @@ class EstimatorSettings:
     stop_speed_mps: float = 5e-3
     #: the direct-kinematics check runs only where |d| exceeds this [m]
     consistency_band_m: float = 1e-3
-    #: largest distance between the estimate and the direct kinematics of the tracked branch [m]
+    #: largest distance between the estimate and the direct kinematics of the tracked branch [m] (at least
+    #: 5 sigma of the direct kinematics' own error from the encoder noise, StateEstimator._branch_gate)
     consistency_gate_m: float = 1e-4
     #: initial standard deviations of the platform position [m] and velocity [m/s]
     initial_position_std_m: float = 1e-5
@@ -108,13 +109,21 @@ class AssemblyModeTracker:
         self.crossings = 0
         self.ambiguous = False
         self.ambiguous_events = 0      # stops inside the band (each counted once)
+        self.previous_d: float | None = None   # d of the previous sample [m] (None: none yet)
+        self.armed = False             # a sample since the last flip was on the tracked side or in the band
 
     def update(self, d: float, d_std: float, d_rate: float) -> int:
-        """Advance with the signed distance d [m], its standard deviation and its rate [m/s]."""
+        """Advance with the signed distance d [m], its standard deviation and its rate [m/s]. A flip needs
+        an earlier sample (since the last flip) on the tracked side or within the hysteresis: the estimate
+        crossed d = 0 (one sample may jump the whole band at speed), it did not start on the other side."""
+        if self.previous_d is not None and self.previous_d * self.mode > -self.hysteresis_m:
+            self.armed = True
         side = 1 if d > 0.0 else -1
-        if side != self.mode and abs(d) > self.hysteresis_m and d * d_rate > 0.0:
+        if side != self.mode and abs(d) > self.hysteresis_m and d * d_rate > 0.0 and self.armed:
             self.mode = side
             self.crossings += 1
+            self.armed = False
+        self.previous_d = d
         ambiguous = abs(d) <= max(self.hysteresis_m, 3.0 * d_std) and abs(d_rate) < self.stop_speed_mps
         if ambiguous and not self.ambiguous:
             self.ambiguous_events += 1
@@ -394,13 +403,23 @@ class StateEstimator:
         except UnreachableError:
             self.consistency_failures += 1
             return False
-        if math.hypot(fx - self.X[2], fy - self.X[3]) <= self.settings.consistency_gate_m:
+        if math.hypot(fx - self.X[2], fy - self.X[3]) <= self._branch_gate():
             return False
         self.consistency_failures += 1
         X = self.X
         self.X = self.dyn.project((float(q_actuated[0]), float(q_actuated[1]), fx, fy, *X[4:]))
         self.P = self._initial_covariance()
         return True
+
+    def _branch_gate(self) -> float:
+        """Largest distance [m] between the estimate and the direct kinematics: ``consistency_gate_m``, or 5
+        standard deviations of the direct kinematics' own error from the encoder noise where that is more
+        (dx = -A^-1 B dq, eq. 1: amplified near the locus; Frobenius norm, an upper bound of the gain)."""
+        q11, q21, x, y = self.X[:4]
+        r1x, r1y, r2x, r2y, b1, b2, _, _ = self.kin.constraint_terms(x, y, q11, q21)
+        det = abs(r1x * r2y - r1y * r2x)
+        gain = math.sqrt((r2y * b1) ** 2 + (r1y * b2) ** 2 + (r2x * b1) ** 2 + (r1x * b2) ** 2) / det
+        return max(self.settings.consistency_gate_m, 5.0 * math.sqrt(self.var_q) * gain)
 
     # ---- one sample ---------------------------------------------------------------------------
     def step(self, stamp_s: float, q_actuated, qd_actuated, gyro_z: float, applied_torque) -> Estimate:
@@ -423,9 +442,10 @@ class StateEstimator:
         self.periods += 1
         self.update(values[1:3], values[6:8] if self.use_joint_velocity else None, values[3])
         d, d_std, d_rate = self.locus_distance()
+        mode = self.tracker.update(d, d_std, d_rate)      # a crossing first, then the check on its branch
         if self._check_branch(values[1:3], d):
             d, d_std, d_rate = self.locus_distance()
-        mode = self.tracker.update(d, d_std, d_rate)
+            self.tracker.previous_d = d
         pos, vel, _, _, _ = self.dyn.joints(self.X, (0.0, 0.0, 0.0, 0.0))
         self.estimate = Estimate(self.stamp_s, self.X, self.P, mode, d, d_std, d_rate, self.tracker.ambiguous,
                                  pos, vel)
