@@ -91,6 +91,11 @@ PARAMETERS = (
 )
 
 
+# rmw's name for a publisher whose node has not been announced in the graph yet (seen for the
+# supervisor's publisher across processes at start-up)
+UNRESOLVED_NODE_NAME = "_NODE_NAME_UNKNOWN_"
+
+
 class PlantNode(Node):
     node_name = "plant"
 
@@ -316,7 +321,10 @@ class PlantNode(Node):
         """Any node but ``command_source`` publishing on `command` is a fault: no command is taken then."""
         publishers = self.get_publishers_info_by_topic(layout.COMMAND)
         self._command_publishers = len(publishers)
-        foreign = sorted({i.node_name for i in publishers} - {self.command_source})
+        names = [i.node_name for i in publishers]
+        if len(names) == 1 and names[0] == UNRESOLVED_NODE_NAME:
+            names = []      # the one publisher's node is not resolved in the graph yet: not a second one
+        foreign = sorted(set(names) - {self.command_source})
         if foreign != self.foreign_publishers:
             self.foreign_publishers = foreign
             if foreign:
