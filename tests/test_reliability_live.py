@@ -72,10 +72,6 @@ rclpy.shutdown()
 """
 
 
-# Known failure (recorder, not yet fixed): in lock-step the recorder writes a message's own stamp as the
-# MCAP log time, and a hostile stamp (negative seconds) ends its writer with "struct.error: argument out of
-# range". Remove this marker with the fix; without the random-bytes payloads both layouts pass.
-@pytest.mark.xfail(reason="the recorder takes hostile stamps as MCAP log times", strict=False)
 @pytest.mark.parametrize("processes", [False, True], ids=["one-process", "processes"])
 def test_reliability_hostile_payloads_on_every_topic(tmp_path, processes):
     spec = tmp_path / "shuttle.yaml"

@@ -56,6 +56,10 @@ ARRAY_STAMP_INDEX = {layout.COMMAND: layout.COMMAND_FIELDS.index("state_stamp_ns
                      layout.SUPERVISOR_STATUS: layout.SUPERVISOR_FIELDS.index("state_stamp_ns")}
 
 
+#: MCAP times are uint64 ns; a message stamp outside [0, 2**63) (negative sec, garbage) is not used as one.
+MCAP_TIME_LIMIT_NS = 1 << 63
+
+
 def _check_topics(value) -> str | None:
     unknown = [t for t in value if t not in layout.MESSAGE_TYPES]
     if unknown:
@@ -181,6 +185,8 @@ class Recorder(Node):
                 writer.add_topic(topic, type_name, qos_profiles=extra, topic_type_hash=data)
                 continue
             stamp = stamp_of(type_name, data, extra)
+            if stamp is not None and not 0 <= stamp < MCAP_TIME_LIMIT_NS:
+                stamp = None                   # a hostile or broken stamp is no time: the receive clock
             if sim:
                 if stamp is not None and stamp > self._sim_now:
                     self._sim_now = stamp
