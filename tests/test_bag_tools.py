@@ -47,6 +47,9 @@ def test_analyze_writes_figures_summary_and_report(runs, capsys):
     assert not (out / "timing.png").exists()                 # lock-step bag: no timing figure
     report = (out / "report.md").read_text()
     assert "![torques](torques.png)" in report and "| crossings_done | 2 |" in report
+    page = (out / "run.html").read_text()                    # the replay page, linked from the report
+    assert "[run.html](run.html)" in report and f"{len(rec)} samples" in report
+    assert "<script" in page and "http://" not in page and "https://" not in page
 
 
 def test_analyze_of_a_cell_bag_equals_the_cells_summary(tmp_path):

@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
+from ..view.page import decimation_note, write_page
 from .figures import _plt, _save, figures
 from .reader import BagError, RunInfo, read_run
 from .summary import flat_items, last_diagnostics, planned_crossings, run_parameters, run_summary
@@ -35,8 +36,12 @@ def warnings(info: RunInfo) -> list[str]:
 
 
 def write_report(out: Path, bag: str, summary: dict, info: RunInfo, files: Sequence[str], params_source: str,
-                 crossings_source: str) -> Path:
+                 crossings_source: str, page: str | None = None) -> Path:
+    """report.md: the run's summary, damage, diagnostics and figures; ``page``: a line linking the replay
+    page (fivebar view) written beside it."""
     lines = [f"# Run report: {Path(bag).name}", ""]
+    if page:
+        lines += [page, ""]
     lines.append(f"Scenario **{summary.get('scenario')}**, controller **{summary.get('controller')}**, "
                  f"mode **{info.mode or 'unknown'}** (log times: {info.log_time} clock); parameters from "
                  f"{params_source}; planned crossings from {crossings_source}.")
@@ -65,6 +70,10 @@ def write_report(out: Path, bag: str, summary: dict, info: RunInfo, files: Seque
     return path
 
 
+#: The replay page (fivebar view) that analyze writes beside the report.
+REPLAY_PAGE = "run.html"
+
+
 def analyze(bag: str | os.PathLike, out: str | os.PathLike | None = None, namespace: str | None = None) -> dict:
     """Write figures, summary.json and report.md for ``bag`` into ``out``; returns the summary."""
     record, info = read_run(bag, namespace)
@@ -79,7 +88,10 @@ def analyze(bag: str | os.PathLike, out: str | os.PathLike | None = None, namesp
     summary = run_summary(record, info, params)
     files = figures(record, info, params, out)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    write_report(out, str(bag), summary, info, files, psrc, csrc)
+    page = write_page(record, info, out / REPLAY_PAGE)
+    write_report(out, str(bag), summary, info, files, psrc, csrc,
+                 page=f"Replay page (mechanism, torques, sigma, 1/cond(A) on a time slider): "
+                      f"[{REPLAY_PAGE}]({REPLAY_PAGE}). {decimation_note(page)}")
     return summary
 
 

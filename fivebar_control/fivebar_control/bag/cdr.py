@@ -27,6 +27,9 @@ HEADER_FIRST = {JOINT_STATE, IMU, "geometry_msgs/msg/PoseArray", "geometry_msgs/
                 "diagnostic_msgs/msg/DiagnosticArray", "geometry_msgs/msg/PoseStamped",
                 "sensor_msgs/msg/Image", "geometry_msgs/msg/TwistStamped", "geometry_msgs/msg/WrenchStamped"}
 
+#: Types that are a sequence of header-first messages, stamped by their first element.
+SEQUENCE_OF_HEADER_FIRST = {"visualization_msgs/msg/MarkerArray"}
+
 
 def _reader(b: bytes) -> wire.CdrReader:
     r = wire.CdrReader(b, record_structure=True)
@@ -155,6 +158,16 @@ def header_stamp_ns(b: bytes) -> int | None:
         return None
 
 
+def first_element_stamp_ns(b: bytes) -> int | None:
+    """Stamp of the first element of a message that is one sequence of header-first messages (a
+    MarkerArray: every marker of a frame carries the frame's stamp), or None when it is empty."""
+    try:
+        r = wire.CdrReader(b)
+        return r.stamp_ns() if r.u32() else None
+    except MessageError:
+        return None
+
+
 def multi_array_values(b: bytes) -> tuple[tuple[str, ...], tuple[float, ...]] | None:
     """(labels of dim 0, data) of a Float64MultiArray, or None."""
     try:
@@ -184,6 +197,8 @@ def source_stamp_ns(type_name: str, b: bytes, field_index: int | None = None) ->
     without it, the array's labels name the field (stamp_ns or state_stamp_ns)."""
     if type_name in HEADER_FIRST or type_name == CLOCK:
         return header_stamp_ns(b)
+    if type_name in SEQUENCE_OF_HEADER_FIRST:
+        return first_element_stamp_ns(b)
     if type_name != FLOAT64_MULTI_ARRAY:
         return None
     if field_index is not None:
