@@ -19,6 +19,21 @@ MODES = ("lockstep", "realtime")
 #: Pipeline depth d: the command answering sample k is applied from tick k + d (delay of d - 1 periods).
 PIPELINE_PERIODS = Rule("pipeline_periods", "pipeline depth d [periods]: the command answering sample k is "
                         "applied from tick k + d", 1, 100, integer=True)
+#: The loop figures of a run's summary (``loop``): StepScheduler.summary's and the plant's counters; the
+#: live cell (fivebar_control.cell) and a bag's analysis (the plant's last diagnostics) keep the same keys.
+LOOP_SUMMARY_KEYS = ("pipeline_periods", "deadlines", "missed_deadlines", "deadline_met_fraction",
+                     "longest_miss_run", "first_missed_period", "answers", "late_answers", "latency_p50_s",
+                     "latency_p99_s", "latency_max_s", "period_p50_s", "period_p99_s", "period_max_s",
+                     "jitter_p50_s", "jitter_p99_s", "jitter_max_s", "watchdog_faults", "watchdog_recoveries",
+                     "watchdog_missed_periods", "rejected_commands", "steps", "stepping_wall_s", "scheduling")
+
+
+def loop_summary(stats: dict) -> dict:
+    """The ``loop`` part of a run's summary from the plant's statistics (every answer in the latency,
+    late ones included)."""
+    return {k: stats[k] for k in LOOP_SUMMARY_KEYS if k in stats}
+
+
 NAN_PERCENTILES = {"p50": math.nan, "p99": math.nan, "max": math.nan}
 
 

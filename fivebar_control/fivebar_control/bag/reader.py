@@ -238,10 +238,6 @@ class RunInfo:
         """'sim' when the bag's log times are sim time (lock-step recordings), else 'wall'."""
         return self.metadata.get(WRITER_METADATA, {}).get("log_time", "wall")
 
-    def get(self, name: str, default=None):
-        """The attribute ``name`` (for callers written against the former info dict)."""
-        return getattr(self, name, default)
-
 
 def _yaml_or_none(text):
     if not text:

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fivebar_sim.loop import loop_summary
 from fivebar_sim.parameters import FiveBarParameters, ParameterError, load_parameters
 
 from ..metrics import RunRecord, summarize
@@ -140,8 +141,9 @@ def diagnostic_value(text: str):
 
 
 def plant_loop(info: RunInfo) -> dict:
-    """The plant's last diagnostics report, values parsed ({} when the bag has none)."""
-    return {k: diagnostic_value(v) for k, v in last_diagnostics(info.diagnostics).items()}
+    """The loop figures (fivebar_sim.loop.loop_summary) of the plant's last diagnostics report, values
+    parsed ({} when the bag has none): the live summary's ``loop``, as the bag saw it."""
+    return loop_summary({k: diagnostic_value(v) for k, v in last_diagnostics(info.diagnostics).items()})
 
 
 def last_diagnostics(diagnostics) -> dict:
@@ -170,11 +172,13 @@ def run_summary(record: RunRecord, info: RunInfo, params: FiveBarParameters | No
     name = info.scenario_name or Path(info.path or "bag").stem
     out = {"scenario": name, "mode": info.mode or "unknown",
            **summarize(record, params, crossings if crossings is not None else 0, info.controller or "unknown")}
+    scenario = run_scenario(info)
+    if scenario is not None:
+        out.update(scenario.summary_notes())
     loop = plant_loop(info)
     if loop:
         out["loop"] = loop
     if is_realtime(info):
-        scenario = run_scenario(info)
         out["loop_recorded"] = loop_statistics(info, control_period_s(info),
                                                scenario.pipeline_periods if scenario else 1)
     return out
