@@ -51,3 +51,17 @@ def test_the_allow_key_must_be_a_boolean():
 
 def test_the_papers_waypoints_rest_outside_the_band():
     assert load_scenario("paper").rest_waypoints_in_vc_band == ()
+
+
+def test_a_run_allowed_to_rest_in_the_band_says_so_in_its_summary():
+    """allow_rest_in_vc_band runs the scenario, and the summary names the waypoints at rest in the band
+    (the same key for sim, cell and analyze: Scenario.summary_notes); a clean scenario has no such key."""
+    from fivebar_control.headless import simulate
+    from fivebar_control.scenario import scenario_from_mapping
+    data = {"waypoints": [[0.0, 0.15], [0.0, 0.1], [0.0, 0.15]], "segment_duration_s": 0.3, "hold_s": 0.0,
+            "controller": "multi", "allow_rest_in_vc_band": True}
+    _, summary = simulate(scenario_from_mapping(data))
+    assert summary["rest_waypoints_in_vc_band"] == [1]
+    _, clean = simulate(scenario_from_mapping({**data, "waypoints": [[0.0, 0.15], [0.0, 0.035]],
+                                               "allow_rest_in_vc_band": False}))
+    assert "rest_waypoints_in_vc_band" not in clean

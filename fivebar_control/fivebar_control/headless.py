@@ -82,4 +82,4 @@ def simulate(scenario: Scenario) -> tuple[RunRecord, dict]:
                         scenario.controller)
     if estimation is not None:
         summary.update(estimation_summary(estimation, scenario.model_params))
-    return record, {"scenario": scenario.name, **summary}
+    return record, {"scenario": scenario.name, **summary, **scenario.summary_notes()}

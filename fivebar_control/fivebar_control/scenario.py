@@ -83,6 +83,13 @@ class Scenario:
             object.__setattr__(self, "_trajectory", cached)
         return cached
 
+    def summary_notes(self) -> dict:
+        """What a run's summary says about the scenario itself: the rest waypoints run inside the VC band
+        on purpose (``allow_rest_in_vc_band``), as their indices; nothing otherwise."""
+        if not self.rest_waypoints_in_vc_band:
+            return {}
+        return {"rest_waypoints_in_vc_band": [w.index for w in self.rest_waypoints_in_vc_band]}
+
     def planned_crossings(self) -> int:
         cached = self.__dict__.get("_planned_crossings")
         if cached is None:
