@@ -180,3 +180,32 @@ def test_any_bytes_decode_or_raise_message_error(type_name):
                 pass
 
     check()
+
+
+def test_diagnostic_levels_read_as_rclpy_serializes_them():
+    """The watchers' cheap read of a DiagnosticArray gives every status's (name, level) as rclpy wrote
+    them, whatever its values; every cut of the bytes is refused with MessageError."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    statuses = [DiagnosticStatus(name=f"node {i}", level=bytes([i % 4]), message="m" * i, hardware_id="h",
+                                 values=[KeyValue(key=f"k{j}", value="v" * j) for j in range(3 * i)])
+                for i in range(4)]
+    msg = DiagnosticArray(status=statuses)
+    msg.header.frame_id = "frame"
+    data = serialize_message(msg)
+    assert wire.decode_diagnostic_levels(data) == tuple((s.name, s.level[0]) for s in statuses)
+    for cut in range(4, len(data) - 1, 7):
+        with pytest.raises(MessageError):
+            wire.decode_diagnostic_levels(data[:cut])
+
+
+def test_a_marker_array_is_stamped_by_its_first_marker():
+    """The recorder stamps a mechanism frame (MarkerArray) by its markers' header, an empty one not at all."""
+    from fivebar_control.bag import cdr
+    from visualization_msgs.msg import Marker, MarkerArray
+    first, second = Marker(), Marker()
+    first.header.stamp.sec, first.header.stamp.nanosec = 3, 5
+    second.header.stamp.sec = 9
+    kind = "visualization_msgs/msg/MarkerArray"
+    assert cdr.source_stamp_ns(kind, serialize_message(MarkerArray(markers=[first, second]))) == 3_000_000_005
+    assert cdr.source_stamp_ns(kind, serialize_message(MarkerArray())) is None
+    assert cdr.source_stamp_ns(kind, b"\x00\x01\x00\x00\x05") is None

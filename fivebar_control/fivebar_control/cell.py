@@ -23,8 +23,9 @@ from rclpy.parameter import Parameter
 from fivebar_msgs_py import layout
 from fivebar_msgs_py.node_tools import StopRequest, make_executor, spin_until
 from fivebar_msgs_py.realtime import DEFAULT_RT_PRIORITY, SchedulingRequest, granted_scheduling, scheduled
-from fivebar_sim.loop import PIPELINE_PERIODS
+from fivebar_sim.loop import PIPELINE_PERIODS, loop_summary
 
+from .bag.summary import diagnostic_value
 from .node_parameters import scenario_parameters
 from .scenario import Scenario, load_scenario
 from .supervision import ProcessSupervisor, node_command
@@ -46,6 +47,13 @@ ESTIMATOR_NODE = {"state_estimator": ("fivebar_control.nodes.state_estimator", "
 #: Nodes whose state samples come from the estimator when it runs.
 ESTIMATE_READERS = ("trajectory_generator", "ctc_controller", "vc_controller", "supervisor", "mechanism_publisher")
 MODES = ("lockstep", "realtime")
+#: Watchers whose work comes in bursts (a mechanism frame is ~1 ms of Python every 20 ms): in a real-time
+#: one-process cell they run in a child process at normal priority, since in the control path's executor
+#: (and under its GIL) each burst would delay the chain past its deadline.
+BURSTY_WATCHERS = ("mechanism_publisher",)
+#: Nodes that answer each state sample; in real time a sample older than the plant's deadline is not
+#: answered by them (answer_deadline_s), so an overload leaves no backlog behind it.
+ANSWERING_NODES = ("ctc_controller", "vc_controller", "supervisor")
 #: Nodes a --processes cell restarts when they die (the plant's watchdog holds the robot meanwhile);
 #: a new plant would restart the physics and a new recorder would refuse the existing bag.
 RESTARTABLE = ("trajectory_generator", "ctc_controller", "vc_controller", "supervisor")
@@ -200,9 +208,14 @@ def _run_in_process(scenario: Scenario, params: dict[str, dict], mode: str, exec
     context = Context()
     rclpy.init(context=context, args=[])
     nodes = {}
+    outside = [n for n in cell_nodes(scenario) if mode == "realtime" and n in BURSTY_WATCHERS]
+    watchers = _watcher_processes(scenario, params, outside)
     with StopRequest() as stop:     # from here on SIGINT/SIGTERM (any number) only end the stepping early
         try:
+            watchers.start()
             for name, (module, cls, _) in cell_nodes(scenario).items():
+                if name in outside:
+                    continue
                 overrides = [Parameter(k, value=v) for k, v in params[name].items()]
                 nodes[name] = _import(module, cls)(context=context, parameter_overrides=overrides)
             ex = make_executor(executor, context)
@@ -228,9 +241,26 @@ def _run_in_process(scenario: Scenario, params: dict[str, dict], mode: str, exec
             return {**stats, **({"interrupted_by": stop.describe()} if stop.requested else {})}, \
                 dict(recorder.message_counts)
         finally:
+            watchers.stop()
             for n in nodes.values():
                 n.destroy_node()
             rclpy.try_shutdown(context=context)
+            if watchers.commands:
+                os.unlink(watchers.commands[outside[0]][-1])
+
+
+def _watcher_processes(scenario: Scenario, params: dict[str, dict], names: list[str]) -> ProcessSupervisor:
+    """The child processes of the watchers ``names`` (the last argument of each command: their parameter
+    file), not started; none for no names."""
+    commands = {}
+    if names:
+        with tempfile.NamedTemporaryFile("w", suffix=".yaml", delete=False) as f:
+            params_file = f.name
+        write_parameter_file({n: params[n] for n in names}, Path(params_file))
+        nodes = cell_nodes(scenario)
+        commands = {n: node_command(nodes[n][0], nodes[n][2], ["-r", f"__node:={n}", "--params-file", params_file])
+                    for n in names}
+    return ProcessSupervisor(commands, ros_environment())
 
 
 def run_processes(scenario: Scenario, params: dict[str, dict], timeout_s: float | None = None) -> tuple[dict, dict]:
@@ -278,7 +308,7 @@ def run_processes(scenario: Scenario, params: dict[str, dict], timeout_s: float 
             spin_until(ex, context, lambda: time.monotonic() > t_drain, timeout_s=0.05)
             node.destroy_node()
             run = {"supervision": procs.report(), **({"interrupted_by": stop.describe()} if stop.requested else {})}
-            return {**{k: _diagnostic_value(v) for k, v in status.items()}, "scheduling": scheduling, **run}, {}
+            return {**{k: diagnostic_value(v) for k, v in status.items()}, "scheduling": scheduling, **run}, {}
         finally:
             procs.stop(order=("plant", "recorder"))
             rclpy.try_shutdown(context=context)
@@ -297,6 +327,9 @@ def realtime_parameters(scenario: Scenario, mode: str, rt_priority: int, pipelin
         on = mode == "realtime" and rt_priority > 0 and offset is not None
         out[name] = {"realtime_priority": max(rt_priority + offset, 1) if on else 0}
     out["plant"].update(pipeline_periods=pipeline_periods, recorder_node="recorder")
+    if mode == "realtime":
+        for name in ANSWERING_NODES:
+            out[name]["answer_deadline_s"] = pipeline_periods * scenario.control_period_s
     out["trajectory_generator"].update(control_period_s=scenario.control_period_s, stop_time_s=scenario.duration_s)
     return out
 
@@ -314,31 +347,6 @@ def process_scheduling(pid: int) -> str:
         return scheduling_text(granted_scheduling(pid))
     except OSError as exc:         # the process is gone
         return f"unknown ({exc.strerror})"
-
-
-#: Loop figures of the plant that go into the summary of a cell run (fivebar_sim.loop.StepScheduler.summary).
-LOOP_KEYS = ("pipeline_periods", "deadlines", "missed_deadlines", "deadline_met_fraction", "longest_miss_run",
-             "first_missed_period", "answers", "late_answers", "latency_p50_s", "latency_p99_s", "latency_max_s",
-             "period_p50_s", "period_p99_s", "period_max_s", "jitter_p50_s", "jitter_p99_s", "jitter_max_s",
-             "watchdog_faults", "watchdog_recoveries", "watchdog_missed_periods", "rejected_commands",
-             "steps", "stepping_wall_s", "scheduling")
-
-
-def loop_summary(stats: dict) -> dict:
-    """The plant's live loop statistics (every answer in the latency, late ones included)."""
-    return {k: stats[k] for k in LOOP_KEYS if k in stats}
-
-
-def _diagnostic_value(text: str):
-    """A diagnostics KeyValue string back to the number or flag the plant's statistics() held."""
-    if text in ("True", "False"):
-        return text == "True"
-    for kind in (int, float):
-        try:
-            return kind(text)
-        except ValueError:
-            pass
-    return text
 
 
 def run_cell(scenario: str | Path | Scenario, mode: str = "lockstep", *, processes: bool = False,
@@ -377,5 +385,5 @@ def run_cell(scenario: str | Path | Scenario, mode: str = "lockstep", *, process
         return CellRun({"scenario": scenario.name, "mode": mode, "periods": 0, **events}, bag_path, stats, counts)
     summary = {"scenario": scenario.name, "mode": mode,
                **summarize(record, scenario.plant_params, scenario.planned_crossings(), scenario.controller),
-               "loop": loop_summary(stats), **events}
-    return CellRun(summary, bag_path, stats, counts or dict(info.get("counts", {})))
+               **scenario.summary_notes(), "loop": loop_summary(stats), **events}
+    return CellRun(summary, bag_path, stats, counts or dict(info.counts))

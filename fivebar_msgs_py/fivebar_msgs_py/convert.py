@@ -15,7 +15,7 @@ from .layout import COMMAND_FIELDS, array_stamp, DESIRED_FIELDS, IMU_FRAME, JOIN
 class MessageError(ValueError):
     """A message that breaks the cell's contract. ``reason`` classes it for the refusal counters of
     :class:`.node_tools.InputGuard`: 'undecodable' (bytes that are not the type's CDR), 'size',
-    'names', 'non_finite', 'stamp'."""
+    'names', 'non_finite', 'stamp', 'stale' (real time: too old to answer in time)."""
 
     def __init__(self, text: str, reason: str = "undecodable"):
         super().__init__(text)

@@ -119,6 +119,11 @@ def apply_scheduling(request: SchedulingRequest, who: str = "node", warn=None) -
         except OSError as exc:
             refusals.append(f"SCHED_FIFO priority {request.priority}: {exc.strerror or exc} "
                             "(needs CAP_SYS_NICE or `ulimit -r` >= the priority)")
+    elif os.sched_getscheduler(0) in (os.SCHED_FIFO, os.SCHED_RR):
+        # normal priority asked for, a real-time policy inherited (a child of a SCHED_FIFO cell or of
+        # `chrt`): a watcher must not compete with the control path
+        with contextlib.suppress(OSError):
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     if request.lock_memory:
         libc = ctypes.CDLL(None, use_errno=True)
         if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE) != 0:

@@ -241,6 +241,36 @@ def decode_actuated_joint_state(data: bytes):
     return array_stamp(stamp), fields[0], fields[1], fields[2]
 
 
+def decode_diagnostic_levels(data: bytes) -> tuple[tuple[str, int], ...]:
+    """(name, level) of each status of a diagnostic_msgs/DiagnosticArray, its messages and values skipped
+    (a listener that only watches a level need not build ~50 key-value objects)."""
+    r = CdrReader(data)
+    r.time()
+    r.raw_string()                                  # header.frame_id
+    out = []
+    for _ in range(r.u32()):
+        level = r.data[r.take(1)]
+        name = r.string()
+        r.raw_string()                              # message
+        r.raw_string()                              # hardware_id
+        r.pos = _skip_strings(r, 2 * r.u32())       # values: key, value
+        out.append((name, level))
+    return tuple(out)
+
+
+def _skip_strings(r: CdrReader, count: int) -> int:
+    """Offset after ``count`` consecutive CDR strings from the cursor (bounds checked)."""
+    data, pos, end, unpack = r.data, r.pos, r.end, struct.Struct(r.order + "I").unpack_from
+    for _ in range(count):
+        pos += -(pos - 4) % 4
+        if pos + 4 > end:
+            raise MessageError(f"message ends at byte {end}, its layout needs {pos + 4}")
+        pos += 4 + unpack(data, pos)[0]
+    if pos > end:
+        raise MessageError(f"message ends at byte {end}, its layout needs {pos}")
+    return pos
+
+
 def decode_imu(data: bytes):
     """(stamp_ns, angular_velocity[3] [rad/s], linear_acceleration[3] [m/s^2]) of a sensor_msgs/Imu, validated."""
     r = CdrReader(data)

@@ -131,11 +131,11 @@ class TrajectoryGeneratorNode(Node):
 
     def _on_diagnostics(self, data: bytes) -> None:
         """The plant's watchdog state ('fivebar plant' ERROR: torque zeroed): hold, then re-plan."""
-        for status in deserialize_message(data, DiagnosticArray).status:
-            if status.name != "fivebar plant" or self.last_position is None:
+        for name, level in wire.decode_diagnostic_levels(data):
+            if name != "fivebar plant" or self.last_position is None:
                 continue
             t_s = self.plan_time_s(self.last_stamp_ns)
-            if status.level == DiagnosticStatus.ERROR:
+            if level == DiagnosticStatus.ERROR[0]:
                 if not self.recovery.holding:
                     self.get_logger().warning(f"watchdog fault at t = {t_s:.3f} s: holding the measured pose")
                 self.recovery.fault(t_s, self.platform_position())
