@@ -155,3 +155,19 @@ def test_outside_the_band_the_estimate_keeps_to_the_direct_kinematics_of_the_tra
     q11, q21 = estimates[-1].state[:2]
     fx, fy = estimator.kin.forward_kinematics(q11, q21, -true_mode)
     assert math.hypot(fx - estimates[-1].state[2], fy - estimates[-1].state[3]) < 1e-5
+
+
+def test_a_sample_that_would_break_the_filter_is_refused_and_the_filter_goes_on():
+    """A sample whose update leaves no finite state (here a gyro reading of 1e300 rad/s, finite but absurd)
+    is refused with a reason; the filter keeps its last state and takes the next sample."""
+    plant = FiveBarPlant(ACTUATED, (0.0, 0.12))
+    estimator = StateEstimator(ACTUATED, (0.0, 0.12))
+    feed(plant, estimator, 3)
+    X, periods = estimator.X, estimator.periods
+    joints, _ = plant.measure()
+    with pytest.raises(EstimatorError, match="not finite"):
+        estimator.step(joints.stamp_s, joints.position, joints.velocity, 1e300, joints.effort)
+    assert estimator.X == X and estimator.periods == periods
+    estimates, truths = feed(plant, estimator, 3)
+    assert math.hypot(estimates[-1].state[2] - truths[-1].platform_position[0],
+                      estimates[-1].state[3] - truths[-1].platform_position[1]) < 1e-5

@@ -433,14 +433,18 @@ class StateEstimator:
         values = [float(v) for v in values]
         if not all(map(math.isfinite, values)):
             raise EstimatorError(f"sample at {stamp_s!r} s has a non-finite value: {values}")
+        before = self.X, self.P
         if self.stamp_s is not None:
             elapsed = values[0] - self.stamp_s
             if not elapsed > 0.0:
                 raise EstimatorError(f"sample at {values[0]!r} s is not after the previous one ({self.stamp_s!r} s)")
             self.predict((values[4], values[5]), elapsed)
+        self.update(values[1:3], values[6:8] if self.use_joint_velocity else None, values[3])
+        if not (all(map(math.isfinite, self.X)) and np.isfinite(self.P).all()):
+            self.X, self.P = before       # the filter keeps its last finite state; this sample is refused
+            raise EstimatorError(f"sample at {values[0]!r} s: the filter's state is not finite after it; refused")
         self.stamp_s = values[0]
         self.periods += 1
-        self.update(values[1:3], values[6:8] if self.use_joint_velocity else None, values[3])
         d, d_std, d_rate = self.locus_distance()
         mode = self.tracker.update(d, d_std, d_rate)      # a crossing first, then the check on its branch
         if self._check_branch(values[1:3], d):
