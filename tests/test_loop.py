@@ -174,3 +174,22 @@ def test_bad_scheduler_arguments_are_refused():
         StepScheduler("realtime", MS, 0)
     with pytest.raises(ValueError, match="mode"):
         StepScheduler("fast", MS, 1)
+
+
+def test_answer_deadline_skips_a_backlog_and_absorbs_a_shift_of_the_grid():
+    """An answering node fed samples late (a backlog after an overload) skips those taken more than the
+    deadline after their tick and answers again once it is back on time; a constant offset between the
+    tick grid and the node's clock is no lateness, and a lasting shift of the grid is absorbed."""
+    from fivebar_sim.loop import AnswerDeadline
+    period, deadline, offset = 1_000_000, 1_000_000, 7_654_321
+    gate = AnswerDeadline(deadline, window=16)
+    assert not gate.late(0, 0)                               # sample 0: answered, whatever its lag
+    on_time = [gate.late(k * period + offset + 50_000, k * period) for k in range(1, 11)]
+    assert not any(on_time)
+    # a 5 ms stall: samples 11..15 are taken together at t = 16 ms; 11..14 would be late, 15 is not
+    stalled = [gate.late(16 * period + offset, k * period) for k in range(11, 16)]
+    assert stalled == [True, True, True, True, False]
+    assert gate.late_samples == 4
+    # the plant's grid shifts by 3 ms for good (it skipped periods): late for at most one window
+    shifted = [gate.late(k * period + offset + 3 * period, k * period) for k in range(16, 40)]
+    assert any(shifted[:16]) and not any(shifted[16:])

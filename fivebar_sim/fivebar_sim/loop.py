@@ -143,6 +143,32 @@ class LoopStatistics:
                 "first_missed_period": self.first_missed_period}
 
 
+class AnswerDeadline:
+    """Real time, at an answering node: is a state sample taken more than ``deadline_ns`` after its tick
+    (its answer would be late, and answering it would put every later answer behind too)?
+
+    The stamps are the plant's tick grid, offset from the node's clock by a constant (the grid starts when
+    sample 0 is answered) plus the delivery time; the lateness of a sample is its lag (clock - stamp)
+    beyond the smallest lag of the last ``window`` samples, so that a shift of the grid is absorbed within
+    the window. Sample 0 precedes the grid: it is always answered and never a reference."""
+
+    def __init__(self, deadline_ns: int, window: int = 64):
+        self.deadline_ns = int(deadline_ns)
+        self.lags_ns: collections.deque = collections.deque(maxlen=window)
+        self.first_stamp_ns: int | None = None
+        self.late_samples = 0
+
+    def late(self, now_ns: int, stamp_ns: int) -> bool:
+        if self.first_stamp_ns is None:
+            self.first_stamp_ns = stamp_ns
+            return False
+        lags = self.lags_ns
+        lags.append(now_ns - stamp_ns)
+        late = lags[-1] - min(lags) > self.deadline_ns
+        self.late_samples += late
+        return late
+
+
 class StepScheduler:
     """When the plant integrates a period and under which command: lock-step or real time, pipeline
     depth d. The node reports what it published (:meth:`published`) and what arrived

@@ -6,11 +6,10 @@ Defaults of every parameter: the built-in paper scenario, so a node run alone ru
 """
 from __future__ import annotations
 
-import collections
-
 from fivebar_msgs_py import layout, qos, rules, wire
 from fivebar_msgs_py.convert import MessageError, desired_values
 from fivebar_msgs_py.node_tools import InputGuard, ParameterRefused, ParameterSpec, declare_parameters
+from fivebar_sim.loop import AnswerDeadline
 from fivebar_sim.parameters import FiveBarParameters, ParameterError
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -45,8 +44,6 @@ STATE_TOPIC = ParameterSpec("state_topic", layout.JOINT_STATES, "topic of the st
 ANSWER_DEADLINE = ParameterSpec("answer_deadline_s", 0.0, "real time: state samples older than this are not "
                                 "answered (counted as stale) [s]; 0: answer every sample (lock-step)",
                                 minimum=0.0, maximum=10.0, read_only=True)
-#: State samples over which the smallest lag (clock - stamp) is the reference of "on time".
-LAG_WINDOW_SAMPLES = 64
 
 
 def node_model(node: Node, values: dict) -> FiveBarParameters:
@@ -96,9 +93,8 @@ class SampleJoinNode(Node):
         self.join = StampJoin(keys)
         self.inputs = InputGuard(self)
         values = declare_parameters(self, (STATE_TOPIC, ANSWER_DEADLINE))
-        self.answer_deadline_ns = int(values[ANSWER_DEADLINE.name] * 1e9)
-        self.recent_lags_ns: collections.deque = collections.deque(maxlen=LAG_WINDOW_SAMPLES)
-        self._first_stamp = None
+        deadline_ns = int(values[ANSWER_DEADLINE.name] * 1e9)
+        self.answer_gate = AnswerDeadline(deadline_ns) if deadline_ns else None
         self.inputs.subscribe(JointState, values[STATE_TOPIC.name], self._on_state, qos.STREAM)
 
     def offer(self, stamp: int, key: str, value) -> None:
@@ -109,21 +105,9 @@ class SampleJoinNode(Node):
     def on_sample(self, stamp: int, parts: dict) -> None:
         raise NotImplementedError
 
-    def _stale(self, stamp: int) -> bool:
-        """Real time: is this sample taken more than answer_deadline_s after its tick? The stamps are the
-        plant's tick grid, offset from this node's clock by a constant (the grid starts when sample 0 is
-        answered) plus the delivery time, so the lateness is the lag (clock - stamp) beyond the smallest
-        lag of the recent samples (a window, so that a shift of the grid is absorbed within it)."""
-        if self._first_stamp is None:
-            self._first_stamp = stamp       # sample 0 precedes the grid: always answered, never a reference
-            return False
-        lags = self.recent_lags_ns
-        lags.append(self.get_clock().now().nanoseconds - stamp)
-        return lags[-1] - min(lags) > self.answer_deadline_ns
-
     def _on_state(self, data: bytes) -> None:
         stamp, position, velocity, _ = wire.decode_joint_state(data)
-        if self.answer_deadline_ns and self._stale(stamp):
+        if self.answer_gate is not None and self.answer_gate.late(self.get_clock().now().nanoseconds, stamp):
             raise MessageError("state sample taken later than answer_deadline_s after its tick: its answer "
                                "would be late", reason="stale")
         self.offer(stamp, "state", (position, velocity))
