@@ -353,6 +353,11 @@ class StateEstimator:
             else initial_mode
         self.tracker = AssemblyModeTracker(mode, settings.hysteresis_m, settings.stop_speed_mps)
         self.P = self._initial_covariance()
+        # every kernel runs once now (loading compiled code takes ~0.1 s): none of that on the control path
+        self.dyn.advance(self.X, (0.0, 0.0), self.dt, 1)
+        _covariance_predict(self._k, self.X, self.P, self.dt, self._accel_var)
+        _update(self._k, self.X, self.P, self._measured, self._variance, self.use_joint_velocity)
+        _locus(self._k, self.X, self.P)
         self.stamp_s: float | None = None
         self.periods = 0
         self.consistency_failures = 0     # samples whose estimate left the tracked branch's direct kinematics
