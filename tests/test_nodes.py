@@ -15,7 +15,7 @@ from fivebar_control.nodes.ctc_controller import CtcNode
 from fivebar_control.nodes.supervisor import SupervisorNode
 from fivebar_control.nodes.trajectory_generator import TrajectoryGeneratorNode
 from fivebar_control.nodes.vc_controller import VcNode
-from fivebar_msgs_py import layout, qos
+from fivebar_msgs_py import layout, qos, rules
 from fivebar_msgs_py.convert import command_msg, joint_state_arrays
 from fivebar_msgs_py.node_tools import ParameterRefused
 from fivebar_sim.plant_node import PlantNode
@@ -106,6 +106,10 @@ def test_bad_parameters_are_refused_at_start_up():
             g.add(PlantNode, mode="fast")
         with pytest.raises(ParameterRefused, match="substeps"):
             g.add(PlantNode, substeps=0)
+        with pytest.raises(ParameterRefused, match="stop_time_s"):      # a run that would never step
+            g.add(PlantNode, stop_time_s=0.0)
+        with pytest.raises(ParameterRefused, match="stop_time_s"):
+            g.add(TrajectoryGeneratorNode, stop_time_s=0.0)
         with pytest.raises(ParameterRefused, match="plant_overrides_yaml"):
             g.add(PlantNode, plant_overrides_yaml="[1, 2")
         with pytest.raises(ParameterRefused, match="platform_mass_kg"):
@@ -198,7 +202,7 @@ def test_cell_survives_controllers_stopping_and_resumes():
     with graph() as g:
         plant = g.add(PlantNode, **plant_params(min_state_subscribers=4, command_source="supervisor"))
         # the plant here has no stop time: the desired motion is published for as long as it runs
-        traj = g.add(TrajectoryGeneratorNode, **{**params["trajectory_generator"], "stop_time_s": 0.0})
+        traj = g.add(TrajectoryGeneratorNode, **{**params["trajectory_generator"], "stop_time_s": rules.NO_STOP_TIME_S})
         controllers = [g.add(cls, **params[cls.node_name]) for cls in (CtcNode, VcNode, SupervisorNode)]
         mon = Recorder(g, commands=False)
         assert g.spin_until(lambda: plant.plant.time_s > 0.3 and not plant.watchdog.fault, 20.0)

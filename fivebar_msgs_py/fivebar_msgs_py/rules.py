@@ -77,7 +77,11 @@ MODEL_ERROR_SCALE = Rule("model_error", "factor of the controller's model vs. th
 #: A platform coordinate (start pose, waypoints, goals) in the base frame.
 COORDINATE_M = Rule("coordinate_m", "platform coordinate [m]", -1.0, 1.0)
 #: Plant time at which the run ends (0: never).
-STOP_TIME_S = Rule("stop_time_s", "stop time of the plant [s] (0: run until shut down)", 0.0, 1e6)
+#: The plant steps until its time reaches stop_time_s; the largest value (NO_STOP_TIME_S, 11.6 days) is
+#: the default of a node run by hand: until shut down. 0 would be a run that never steps: refused.
+NO_STOP_TIME_S = 1e6
+STOP_TIME_S = Rule("stop_time_s", f"stop time of the plant [s] ({NO_STOP_TIME_S:g}: until shut down)", 0.0,
+                   NO_STOP_TIME_S, exclusive_minimum=True)
 #: Bounds of one run (a scenario may raise them explicitly under `limits`).
 MAX_SIM_TIME_S = Rule("limits.sim_time_s", "longest sim time of one run [s]", 0.0, 1e6, exclusive_minimum=True)
 MAX_PERIODS = Rule("limits.periods", "most control periods of one run", 1, 1e9, integer=True)

@@ -55,7 +55,7 @@ PARAMETERS = (
                   read_only=True, check=yaml_mapping_problem),
     ParameterSpec.from_rule(rules.COORDINATE_M, 0.0, "start_x_m", read_only=True),
     ParameterSpec.from_rule(rules.COORDINATE_M, 0.15, "start_y_m", read_only=True),
-    ParameterSpec.from_rule(rules.STOP_TIME_S, 0.0),
+    ParameterSpec.from_rule(rules.STOP_TIME_S, rules.NO_STOP_TIME_S),
     ParameterSpec.from_rule(PIPELINE_PERIODS, 1, read_only=True),
     ParameterSpec("watchdog_periods", 20, "periods without a valid command before the torque is zeroed",
                   minimum=1, maximum=1_000_000),
@@ -199,8 +199,8 @@ class PlantNode(Node):
             return
         self._start_timer.cancel()
         self.started = True
-        if self.stop_time_s == 0.0:
-            self.get_logger().info("stop_time_s = 0: no stop time, stepping until shut down")
+        if self.stop_time_s == rules.NO_STOP_TIME_S:
+            self.get_logger().info(f"stop_time_s = {rules.NO_STOP_TIME_S:g}: stepping until shut down")
         # stamps are origin + k period; an origin exact in a float64 lets the stamp of any later sample be
         # computed from an array stamp (the trajectory generator announces the next one)
         self.origin_ns = 0 if self.mode == "lockstep" else array_stamp(self.get_clock().now().nanoseconds)

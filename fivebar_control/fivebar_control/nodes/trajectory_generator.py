@@ -51,7 +51,7 @@ PARAMETERS = (
     ParameterSpec.from_rule(rules.EPSILON, _DEFAULTS["epsilon"], description="the supervisor's eps (eq. 47): "
                             "goals at rest in its VC band, 1/cond(A) < 2 eps + margin, are refused"),
     ParameterSpec.from_rule(rules.CONTROL_PERIOD_S, 1e-3, read_only=True),
-    ParameterSpec.from_rule(rules.STOP_TIME_S, 0.0, read_only=True),
+    ParameterSpec.from_rule(rules.STOP_TIME_S, rules.NO_STOP_TIME_S, read_only=True),
     STATE_TOPIC,
 ) + MODEL_PARAMETERS
 
@@ -122,7 +122,7 @@ class TrajectoryGeneratorNode(Node):
         k = self.period_index(stamp)
         self.next_stamp_ns = array_stamp(self.origin_ns + (k + 1) * self.period_ns)
         t_next = (k + 1) * self.period_ns * 1e-9
-        if self.stop_time_s == 0.0 or t_next < self.stop_time_s + 0.5 * self.period_ns * 1e-9:
+        if t_next < self.stop_time_s + 0.5 * self.period_ns * 1e-9:
             self.pub_desired.publish(wire.encode_desired(self.recovery.sample(t_next), self.next_stamp_ns))
 
     def platform_position(self):
