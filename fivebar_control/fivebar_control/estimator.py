@@ -21,10 +21,10 @@ Jacobian G = [B A] through the singularity:
 
 The assembly mode is a discrete state (:class:`AssemblyModeTracker`): it follows the sign of the signed
 distance to the locus d = det A / |A22 - A12| [m] only when the estimate has crossed d = 0 moving along
-t_s the same way (d * dd/dt > 0) and |d| exceeds a hysteresis; a stop in the band (|d| within
-max(hysteresis, 3 sigma_d) and |dd/dt| below a speed) is reported as ambiguous, never resolved silently.
-Outside ``consistency_band_m`` the estimate is checked against the direct kinematics of the measured
-q11, q21 on the branch of the tracked mode (:meth:`StateEstimator.step`).
+t_s the same way (d * dd/dt > 0), coming from the tracked side, and |d| exceeds a hysteresis; a stop in
+the band (|d| within max(hysteresis, 3 sigma_d) and |dd/dt| below a speed) is reported as ambiguous,
+never resolved silently. After that, outside ``consistency_band_m`` the estimate is checked against the
+direct kinematics of the measured q11, q21 on the branch of the tracked mode (:meth:`StateEstimator.step`).
 """
 from __future__ import annotations
 
