@@ -4,7 +4,7 @@
     fivebar cell --scenario paper|FILE.yaml --mode lockstep|realtime [--processes] [--bag PATH [--overwrite]] [--json]
     fivebar sweep STUDY.yaml [--out DIR] [--scheduler ADDRESS] [--report DIR] [--rerun RUN]
     fivebar analyze BAG [--out DIR] | compare BAG_A BAG_B ... | replay BAG [--rate R | --lockstep] | bag recover IN OUT
-    fivebar view BAG [--out run.html] [--max-frames N]
+    fivebar view BAG [--out run.html] [--max-frames N] | foxglove [--host H] [--port P]
 """
 from __future__ import annotations
 

@@ -61,6 +61,7 @@ PIP_ONLY = {
     "zstandard": "zstandard",
     "dask": "dask",
     "pyarrow": "pyarrow",
+    "foxglove": "foxglove-sdk",
 }
 
 #: rosdep key -> folder: a package with that folder needs the key, which runs its files without
