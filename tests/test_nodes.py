@@ -190,32 +190,40 @@ def test_trajectory_waypoints_from_parameters():
 
 
 def test_cell_survives_controllers_stopping_and_resumes():
-    """Real time: the controllers stop mid-motion -> watchdog zeroes the torque and reports it;
-    they come back -> the cell tracks the plan again."""
+    """Real time: the controllers die mid-motion -> the watchdog zeroes the torque and reports it; they
+    are started again (as the cell's supervision respawns them) -> the cell tracks the plan again."""
     from fivebar_control.metrics import platform_positions
     from fivebar_control.node_parameters import scenario_parameters
     from fivebar_control.scenario import scenario_from_mapping
 
+    # a 5 ms period: the in-process chain answers on time even on a loaded machine (the watchdog clears
+    # on answers that arrive in time only)
     scenario = scenario_from_mapping({"waypoints": [[0.0, 0.15], [0.02, 0.135]], "segment_duration_s": 1.5,
-                                      "controller": "multi"})
+                                      "controller": "multi", "control_period_s": 0.005, "substeps": 10})
     params = scenario_parameters(scenario)
+    kinds = (CtcNode, VcNode, SupervisorNode)
     with graph() as g:
-        plant = g.add(PlantNode, **plant_params(min_state_subscribers=4, command_source="supervisor"))
+        plant = g.add(PlantNode, **plant_params(min_state_subscribers=4, command_source="supervisor",
+                                                control_period_s=scenario.control_period_s, substeps=10))
         # the plant here has no stop time: the desired motion is published for as long as it runs
         traj = g.add(TrajectoryGeneratorNode, **{**params["trajectory_generator"], "stop_time_s": rules.NO_STOP_TIME_S})
-        controllers = [g.add(cls, **params[cls.node_name]) for cls in (CtcNode, VcNode, SupervisorNode)]
+        # as in a real-time cell (cell.realtime_parameters): samples too old to answer in time are skipped
+        controllers = [g.add(cls, **params[cls.node_name], answer_deadline_s=scenario.control_period_s)
+                       for cls in kinds]
         mon = Recorder(g, commands=False)
         assert g.spin_until(lambda: plant.plant.time_s > 0.3 and not plant.watchdog.fault, 20.0)
         faults = plant.watchdog.faults_total
-        for node in controllers:                       # the controllers stop
+        for node in controllers:                       # the controllers die
             g.executor.remove_node(node)
+            node.destroy_node()
         assert g.spin_until(lambda: plant.watchdog.fault, 5.0)
         g.spin_for(0.05)
         assert mon.efforts[-1] == (0.0, 0.0) and plant.watchdog.faults_total == faults + 1
         assert g.spin_until(lambda: DiagnosticStatus.ERROR in mon.levels, 3.0)     # the fault is reported
-        for node in controllers:                       # and come back
-            g.executor.add_node(node)
+        for cls in kinds:                              # and are started again
+            g.add(cls, **params[cls.node_name], answer_deadline_s=scenario.control_period_s)
         assert g.spin_until(lambda: not plant.watchdog.fault, 5.0)
+        assert plant.watchdog.recoveries >= 1
         assert g.spin_until(lambda: plant.plant.time_s > 2.0, 30.0)
         joints, _ = plant.plant.measure()
         x = platform_positions(traj.kin, joints.position[None, :])[0]
