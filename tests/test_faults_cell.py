@@ -95,7 +95,8 @@ def test_faults_realtime_watchdog_zeroes_the_torque_and_the_cell_recovers(tmp_pa
             p.send_signal(signal.SIGSTOP)
             time.sleep(0.2)
             p.send_signal(signal.SIGCONT)
-    run, fault_ns = run_with_fault(tmp_path, "realtime", 4.0, fault)   # room for a restart on a loaded machine
+    # room for a restart (a new process: imports, compiled kernels, discovery: seconds on a loaded machine)
+    run, fault_ns = run_with_fault(tmp_path, "realtime", 8.0 if fault_kind == "kill-ctc" else 4.0, fault)
     record, _ = read_run(run.bag_path)
     samples, answered = stamps(run.bag_path, layout.JOINT_STATES), stamps(run.bag_path, layout.COMMAND)
     runs = [(a, b) for a, b in zero_torque_runs(record.applied_torque) if samples[b] >= fault_ns]

@@ -51,9 +51,6 @@ MODES = ("lockstep", "realtime")
 #: one-process cell they run in a child process at normal priority, since in the control path's executor
 #: (and under its GIL) each burst would delay the chain past its deadline.
 BURSTY_WATCHERS = ("mechanism_publisher",)
-#: Nodes that answer each state sample; in real time a sample older than the plant's deadline is not
-#: answered by them (answer_deadline_s), so an overload leaves no backlog behind it.
-ANSWERING_NODES = ("ctc_controller", "vc_controller", "supervisor")
 #: Nodes a --processes cell restarts when they die (the plant's watchdog holds the robot meanwhile);
 #: a new plant would restart the physics and a new recorder would refuse the existing bag.
 RESTARTABLE = ("trajectory_generator", "ctc_controller", "vc_controller", "supervisor")
@@ -327,9 +324,6 @@ def realtime_parameters(scenario: Scenario, mode: str, rt_priority: int, pipelin
         on = mode == "realtime" and rt_priority > 0 and offset is not None
         out[name] = {"realtime_priority": max(rt_priority + offset, 1) if on else 0}
     out["plant"].update(pipeline_periods=pipeline_periods, recorder_node="recorder")
-    if mode == "realtime":
-        for name in ANSWERING_NODES:
-            out[name]["answer_deadline_s"] = pipeline_periods * scenario.control_period_s
     out["trajectory_generator"].update(control_period_s=scenario.control_period_s, stop_time_s=scenario.duration_s)
     return out
 

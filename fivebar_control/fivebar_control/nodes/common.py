@@ -38,9 +38,10 @@ STATE_TOPIC = ParameterSpec("state_topic", layout.JOINT_STATES, "topic of the st
                             f"{layout.ESTIMATED_JOINT_STATES} when the state estimator runs", read_only=True,
                             choices=(layout.JOINT_STATES, layout.ESTIMATED_JOINT_STATES))
 
-#: Real time: a state sample older than this when it is taken is not answered: its answer would miss its
-#: deadline anyway, and answering it would put every later answer behind too (a backlog in the queue
-#: never drains). The cell sets it to the plant's pipeline depth times the period; 0 answers every sample.
+#: Real time, opt-in: a state sample taken later than this after its tick is not answered (its answer would
+#: be late, and answering it puts later answers behind: fivebar_sim.loop.AnswerDeadline); 0 (the default,
+#: and the cell's) answers every sample. Across processes the cell recovers from stalls better without it
+#: (measured: tests/test_faults_cell.py), so it is a node option only.
 ANSWER_DEADLINE = ParameterSpec("answer_deadline_s", 0.0, "real time: state samples older than this are not "
                                 "answered (counted as stale) [s]; 0: answer every sample (lock-step)",
                                 minimum=0.0, maximum=10.0, read_only=True)
