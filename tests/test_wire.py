@@ -209,3 +209,20 @@ def test_a_marker_array_is_stamped_by_its_first_marker():
     assert cdr.source_stamp_ns(kind, serialize_message(MarkerArray(markers=[first, second]))) == 3_000_000_005
     assert cdr.source_stamp_ns(kind, serialize_message(MarkerArray())) is None
     assert cdr.source_stamp_ns(kind, b"\x00\x01\x00\x00\x05") is None
+
+
+@pytest.mark.parametrize("stamp", [0, 1_500_000_001, 1_797_176_412_878_181_120])
+def test_imu_encodes_as_rclpy_serializes_the_typed_message(stamp):
+    """The plant's serialized IMU decodes as rclpy's serialization of convert.imu_msg, field for field."""
+    from sensor_msgs.msg import Imu
+    accel, rate = (0.25, -9.5, 9.81), (0.0, 0.0, -3.5)
+    data = wire.encode_imu(stamp, accel, rate, 0.02, 0.001)
+    typed = serialize_message(convert.imu_msg(stamp, accel, rate, 0.02, 0.001))
+    assert len(data) == len(typed)                      # the same layout (padding bytes may differ)
+    back, want = deserialize_message(data, Imu), deserialize_message(typed, Imu)
+    for field in ("header", "orientation", "angular_velocity", "linear_acceleration"):
+        assert getattr(back, field) == getattr(want, field), field
+    for field in ("orientation_covariance", "angular_velocity_covariance", "linear_acceleration_covariance"):
+        assert list(getattr(back, field)) == list(getattr(want, field)), field
+    assert back.header.frame_id == layout.IMU_FRAME and back.orientation_covariance[0] == -1.0
+    assert wire.decode_imu(data) == (layout.array_stamp(stamp), rate, accel)

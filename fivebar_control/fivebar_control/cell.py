@@ -47,10 +47,11 @@ ESTIMATOR_NODE = {"state_estimator": ("fivebar_control.nodes.state_estimator", "
 #: Nodes whose state samples come from the estimator when it runs.
 ESTIMATE_READERS = ("trajectory_generator", "ctc_controller", "vc_controller", "supervisor", "mechanism_publisher")
 MODES = ("lockstep", "realtime")
-#: Watchers whose work comes in bursts (a mechanism frame is ~1 ms of Python every 20 ms): in a real-time
-#: one-process cell they run in a child process at normal priority, since in the control path's executor
-#: (and under its GIL) each burst would delay the chain past its deadline.
-BURSTY_WATCHERS = ("mechanism_publisher",)
+#: Watchers that only listen: in a real-time "one process" cell they run in child processes at normal
+#: priority, the control path alone in the cell's process. Under one GIL their work (a mechanism frame is
+#: ~1 ms of Python every 20 ms; the recorder's writer ~30 us a message, ten messages a period) delays the
+#: chain past its deadlines: measured, the recorder's writer thread alone stretched the 1 kHz tick to 2 ms.
+OUT_OF_PROCESS_WATCHERS = ("mechanism_publisher", "recorder")
 #: Nodes a --processes cell restarts when they die (the plant's watchdog holds the robot meanwhile);
 #: a new plant would restart the physics and a new recorder would refuse the existing bag.
 RESTARTABLE = ("trajectory_generator", "ctc_controller", "vc_controller", "supervisor")
@@ -205,7 +206,7 @@ def _run_in_process(scenario: Scenario, params: dict[str, dict], mode: str, exec
     context = Context()
     rclpy.init(context=context, args=[])
     nodes = {}
-    outside = [n for n in cell_nodes(scenario) if mode == "realtime" and n in BURSTY_WATCHERS]
+    outside = [n for n in cell_nodes(scenario) if mode == "realtime" and n in OUT_OF_PROCESS_WATCHERS]
     watchers = _watcher_processes(scenario, params, outside)
     with StopRequest() as stop:     # from here on SIGINT/SIGTERM (any number) only end the stepping early
         try:
@@ -218,7 +219,7 @@ def _run_in_process(scenario: Scenario, params: dict[str, dict], mode: str, exec
             ex = make_executor(executor, context)
             for n in nodes.values():
                 ex.add_node(n)
-            plant, recorder = nodes["plant"], nodes["recorder"]
+            plant, recorder = nodes["plant"], nodes.get("recorder")
             limit = timeout_s if timeout_s is not None else run_timeout_s(scenario, "one process")
             t_end = time.monotonic() + limit
             spin_until(ex, context, lambda: plant.finished or stop.requested or time.monotonic() > t_end,
@@ -226,17 +227,20 @@ def _run_in_process(scenario: Scenario, params: dict[str, dict], mode: str, exec
             if not plant.finished and not stop.requested:
                 raise TimeoutError(f"the cell did not finish the scenario within {limit:.0f} s "
                                    f"(plant at t = {plant.plant.time_s:.3f} s)")
-            # let the answer to the last sample and the last messages reach the recorder
-            counts = recorder.message_counts
+            # let the answer to the last sample and the last messages reach the recorder (a recorder in
+            # its own process: the drain time, then SIGINT finishes its bag)
+            counts = recorder.message_counts if recorder is not None else {}
             t_drain = time.monotonic() + (DRAIN_AFTER_SIGNAL_S if stop.requested else DRAIN_S)["one process"]
-            spin_until(ex, context, lambda: counts.get(layout.COMMAND, 0) >= counts.get(layout.JOINT_STATES, 0)
+            spin_until(ex, context, lambda: recorder is not None and
+                       counts.get(layout.COMMAND, 0) >= counts.get(layout.JOINT_STATES, 0)
                        or time.monotonic() > t_drain, timeout_s=0.01)
             t_settle = time.monotonic() + SETTLE_S
             spin_until(ex, context, lambda: time.monotonic() > t_settle, timeout_s=0.01)
             stats = plant.statistics()
-            recorder.close()
-            return {**stats, **({"interrupted_by": stop.describe()} if stop.requested else {})}, \
-                dict(recorder.message_counts)
+            if recorder is not None:
+                recorder.close()
+            watchers.stop(order=("recorder",))
+            return {**stats, **({"interrupted_by": stop.describe()} if stop.requested else {})}, dict(counts)
         finally:
             watchers.stop()
             for n in nodes.values():

@@ -150,6 +150,30 @@ def refusal_reason(exc: Exception) -> str:
     return type(exc).__name__
 
 
+class PathLogger:
+    """Logging from the control path: one message per ``period_s`` per key at most, the clock checked
+    first. An rclpy log call costs about a millisecond here (its /rosout message and the console; measured
+    0.9-1.1 ms), and its own throttle looks the caller up on the stack at every call, suppressed or not:
+    on a 1 kHz path either is a missed deadline."""
+
+    def __init__(self, node: Node, period_s: float = 1.0):
+        self.node = node
+        self.period_s = period_s
+        self._logged_at: dict[str, float] = {}
+
+    # one call site per severity: rclpy refuses a call site whose severity changes between calls
+    _LEVELS = {"info": lambda logger, text: logger.info(text),
+               "warning": lambda logger, text: logger.warning(text),
+               "error": lambda logger, text: logger.error(text)}
+
+    def __call__(self, level: str, key: str, text: Callable[[], str]) -> None:
+        """Log ``text()`` at ``level`` ('info', 'warning', 'error') unless ``key`` was logged lately."""
+        now = time.monotonic()
+        if now - self._logged_at.get(key, -math.inf) >= self.period_s:
+            self._logged_at[key] = now
+            self._LEVELS[level](self.node.get_logger(), text())
+
+
 class InputGuard:
     """The one way a node of the cell subscribes: every sample arrives serialized and is handled inside
     a guard. Whatever the handler cannot use (undecodable bytes, wrong sizes, non-finite values, a state

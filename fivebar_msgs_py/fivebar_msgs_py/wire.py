@@ -26,7 +26,7 @@ import struct
 from . import convert
 from .convert import MessageError
 from .layout import (ACTUATED_JOINT_NAMES, COMMAND_FIELDS, DESIRED_FIELDS, JOINT_NAMES, SUPERVISOR_FIELDS,
-                     WORLD_FRAME, array_stamp)
+                     IMU_FRAME, WORLD_FRAME, array_stamp)
 
 _LE = b"\x00\x01\x00\x00"          # CDR_LE encapsulation
 _U32 = struct.Struct("<I")
@@ -269,6 +269,30 @@ def _skip_strings(r: CdrReader, count: int) -> int:
     if pos > end:
         raise MessageError(f"message ends at byte {end}, its layout needs {pos}")
     return pos
+
+
+@functools.lru_cache(maxsize=16)
+def _imu_layout(accel_std: float, gyro_std: float) -> tuple[bytes, struct.Struct, tuple, tuple]:
+    """(frame_id bytes, the 37 float64 block's Struct, its constant head and covariance parts)."""
+    w = _Writer()
+    w.buf += b"\x00" * 8                                  # stamp
+    w.string(IMU_FRAME)
+    w.align(8)                                           # then float64s only
+    def cov(std):
+        return (std * std, 0.0, 0.0, 0.0, std * std, 0.0, 0.0, 0.0, std * std)
+    head = (0.0, 0.0, 0.0, 1.0, -1.0) + (0.0,) * 8         # orientation (identity, unused), covariance[0] = -1
+    return bytes(w.buf[8:]), struct.Struct("<37d"), head, (cov(gyro_std), cov(accel_std))
+
+
+def encode_imu(stamp_ns: int, linear_acceleration, angular_velocity, accel_std: float, gyro_std: float) -> bytes:
+    """sensor_msgs/Imu as CDR: the IMU at A13 (frame layout.IMU_FRAME), no orientation (covariance[0] = -1),
+    diagonal covariances of the given noise std; decodes as rclpy's serialization of convert.imu_msg."""
+    frame, block, head, (gyro_cov, accel_cov) = _imu_layout(float(accel_std), float(gyro_std))
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    w, a = angular_velocity, linear_acceleration
+    return (_LE + struct.pack("<iI", sec, nsec) + frame +
+            block.pack(*head, float(w[0]), float(w[1]), float(w[2]), *gyro_cov, float(a[0]), float(a[1]), float(a[2]),
+                       *accel_cov))
 
 
 def decode_imu(data: bytes):

@@ -23,10 +23,10 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from fivebar_msgs_py import layout, qos, rules, wire
-from fivebar_msgs_py.convert import MessageError, command_fields, imu_msg, ns_to_time
+from fivebar_msgs_py.convert import MessageError, command_fields, ns_to_time
 from fivebar_msgs_py.layout import array_stamp
 from fivebar_msgs_py.node_tools import (REALTIME_PARAMETERS, InputGuard, ParameterRefused, ParameterSpec,
-                                        declare_parameters, run_nodes, yaml_mapping_problem)
+                                        PathLogger, declare_parameters, run_nodes, yaml_mapping_problem)
 from fivebar_msgs_py.realtime import granted_scheduling
 from fivebar_msgs_py.yamlfile import parse_yaml
 from rclpy.node import Node
@@ -132,6 +132,7 @@ class PlantNode(Node):
         self.command_source = p["command_source"]
         self.foreign_publishers: list[str] = []
         self._command_publishers = 0    # publishers on `command` at the last check
+        self._unresolved_publishers = False     # one of them had no node name in the graph yet
         self.event_interval_ns = int(p["diagnostics_event_interval_s"] * 1e9)
         self._last_event_report_ns = -self.event_interval_ns
         self.started = False
@@ -151,11 +152,12 @@ class PlantNode(Node):
             if self.actuated_only else None
         self.pub_clock = self.create_publisher(Clock, layout.CLOCK, qos.CLOCK) if self.mode == "lockstep" else None
         self.pub_diag = self.create_publisher(DiagnosticArray, layout.DIAGNOSTICS, qos.STREAM)
+        self.log = PathLogger(self)
         self.inputs = InputGuard(self)
         self.inputs.subscribe(Float64MultiArray, layout.COMMAND, self._on_command, qos.STREAM)
         self._start_timer = self.create_timer(p["start_poll_period_s"], self._try_start)
         self._lockstep_poll_period_s = p["lockstep_poll_period_s"]
-        self.create_timer(p["graph_check_period_s"], self._check_command_publishers)
+        self.create_timer(p["graph_check_period_s"], self._watch_command_publishers)
         # real time: the tick timer runs from the start (a timer added to a spinning EventsExecutor
         # first fires tens of ms late, measured here), idle until the loop's clock starts
         self._last_timer_ns = 0
@@ -252,8 +254,8 @@ class PlantNode(Node):
         if self._imu_pending is not None:
             (stamp, imu), p = self._imu_pending, self.params
             self._imu_pending = None
-            self.pub_imu.publish(imu_msg(stamp, imu.linear_acceleration, imu.angular_velocity,
-                                         p.imu_accel_noise_std_mps2, p.imu_gyro_noise_std_rad_s))
+            self.pub_imu.publish(wire.encode_imu(stamp, imu.linear_acceleration, imu.angular_velocity,
+                                                 p.imu_accel_noise_std_mps2, p.imu_gyro_noise_std_rad_s))
 
     def _advance(self, periods_due) -> bool:
         """Integrate the periods the scheduler says are due (``periods_due(wall_ns)`` -> one torque per
@@ -265,13 +267,12 @@ class PlantNode(Node):
         for tau in torques:
             self.plant.step(tau)
         if self.watchdog.fault != was_fault:
-            if self.watchdog.fault:     # logs are slow (~0.1 ms): at most one per second on the path
-                self.get_logger().error(f"watchdog: no valid command for {self.watchdog.timeout_periods} "
-                                        f"periods, torque zeroed ({self.watchdog.faults_total} faults so far)",
-                                        throttle_duration_sec=1.0)
+            w = self.watchdog
+            if w.fault:
+                self.log("error", "fault", lambda: f"watchdog: no valid command for {w.timeout_periods} "
+                                                   f"periods, torque zeroed ({w.faults_total} faults so far)")
             else:
-                self.get_logger().info("watchdog: valid commands are back, fault cleared",
-                                       throttle_duration_sec=1.0)
+                self.log("info", "clear", lambda: "watchdog: valid commands are back, fault cleared")
             self._report_event()
         elif self.mode == "lockstep" and self.scheduler.stats.missed_deadlines != was_missed:
             self._report_event()            # a lock-step wait expired: say so now, not after the watchdog
@@ -301,7 +302,6 @@ class PlantNode(Node):
             raise                           # counted and reported by the input guard as well
         if not self.started or self.finished:
             return
-        self._flush_imu()
         if self.count_publishers(layout.COMMAND) != self._command_publishers:
             self._check_command_publishers()        # a publisher came or went: who is it (5 us when none did)
         if self.foreign_publishers:
@@ -309,19 +309,26 @@ class PlantNode(Node):
         else:
             reason = self.scheduler.answer(tau, stamp, now)
         if reason is not None:
-            self.get_logger().warning(f"command refused ({self.watchdog.rejected} so far): {reason}",
-                                      throttle_duration_sec=1.0)
+            self.log("warning", "refused", lambda: f"command refused ({self.watchdog.rejected} so far): {reason}")
         elif self.mode == "lockstep":
             self._advance_lockstep()
         elif not self.clock_started:
             now = time.monotonic_ns()
             self._start_clock(self._last_timer_ns if now - self._last_timer_ns < self.dt_ns else now)
+        self._flush_imu()                   # the answer is taken: the sample's IMU, off the critical path
+
+    def _watch_command_publishers(self) -> None:
+        """The periodic check: the publisher count (~20 us); the names (milliseconds) only when it changed
+        or a name was not resolved yet."""
+        if self.count_publishers(layout.COMMAND) != self._command_publishers or self._unresolved_publishers:
+            self._check_command_publishers()
 
     def _check_command_publishers(self) -> None:
         """Any node but ``command_source`` publishing on `command` is a fault: no command is taken then."""
         publishers = self.get_publishers_info_by_topic(layout.COMMAND)
         self._command_publishers = len(publishers)
         names = [i.node_name for i in publishers]
+        self._unresolved_publishers = UNRESOLVED_NODE_NAME in names
         if len(names) == 1 and names[0] == UNRESOLVED_NODE_NAME:
             names = []      # the one publisher's node is not resolved in the graph yet: not a second one
         foreign = sorted(set(names) - {self.command_source})

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from fivebar_msgs_py import layout, qos, rules, wire
 from fivebar_msgs_py.convert import MessageError, command_fields
-from fivebar_msgs_py.node_tools import ParameterSpec, declare_parameters, run_nodes
+from fivebar_msgs_py.node_tools import ParameterSpec, PathLogger, declare_parameters, run_nodes
 from std_msgs.msg import Float64MultiArray
 
 from ..model import ControlModel
@@ -38,6 +38,7 @@ class SupervisorNode(SampleJoinNode):
         if self.ctc_only:
             self.join = StampJoin(("state", "ctc"))
         self.no_finite = 0
+        self.log = PathLogger(self)
         self.pub_command = self.create_publisher(Float64MultiArray, layout.COMMAND, qos.STREAM)
         self.pub_status = self.create_publisher(Float64MultiArray, layout.SUPERVISOR_STATUS, qos.STREAM)
         self.inputs.subscribe(Float64MultiArray, layout.CTC_COMMAND, lambda m: self._on_candidate("ctc", m),
@@ -65,7 +66,7 @@ class SupervisorNode(SampleJoinNode):
             torque = blend(sigma, parts.get("vc", (0.0, 0.0)), parts["ctc"])
         except NoFiniteCommandError as exc:
             self.no_finite += 1
-            self.get_logger().error(f"no command sent: {exc}", throttle_duration_sec=1.0)
+            self.log("error", "no_finite", lambda: f"no command sent: {exc}")
             return
         self.pub_command.publish(wire.encode_command(torque, stamp))
 

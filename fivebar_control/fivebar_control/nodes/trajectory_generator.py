@@ -22,7 +22,8 @@ import numpy as np
 from fivebar_msgs_py import layout, qos, rules, wire
 from fivebar_msgs_py.convert import planned_path_msg
 from fivebar_msgs_py.layout import array_stamp
-from fivebar_msgs_py.node_tools import InputGuard, ParameterRefused, ParameterSpec, declare_parameters, run_nodes
+from fivebar_msgs_py.node_tools import (InputGuard, ParameterRefused, ParameterSpec, PathLogger, declare_parameters,
+                                        run_nodes)
 from fivebar_sim.kinematics import FiveBarKinematics
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseArray
@@ -91,6 +92,7 @@ class TrajectoryGeneratorNode(Node):
         self.last_refusal = ""
         self.pub_desired = self.create_publisher(Float64MultiArray, layout.DESIRED_MOTION, qos.STREAM)
         self.pub_path = self.create_publisher(PoseArray, layout.PLANNED_PATH, qos.LATCHED)
+        self.log = PathLogger(self)
         self.inputs = InputGuard(self)
         self.inputs.subscribe(JointState, values[STATE_TOPIC.name], self._on_state, qos.STREAM)
         self.inputs.subscribe(PointStamped, layout.GOAL, self._on_goal, qos.STREAM)
@@ -137,12 +139,12 @@ class TrajectoryGeneratorNode(Node):
             t_s = self.plan_time_s(self.last_stamp_ns)
             if level == DiagnosticStatus.ERROR[0]:
                 if not self.recovery.holding:
-                    self.get_logger().warning(f"watchdog fault at t = {t_s:.3f} s: holding the measured pose")
+                    self.log("warning", "fault", lambda: f"watchdog fault at t = {t_s:.3f} s: holding the measured pose")
                 self.recovery.fault(t_s, self.platform_position())
             elif self.recovery.holding:
                 join = self.recovery.clear(t_s, self.platform_position())
-                self.get_logger().info(f"watchdog fault cleared at t = {t_s:.3f} s: re-planned"
-                                       + (f" ({join.duration_s:.3f} s to {join.end})" if join else ""))
+                self.log("info", "clear", lambda: f"watchdog fault cleared at t = {t_s:.3f} s: re-planned"
+                         + (f" ({join.duration_s:.3f} s to {join.end})" if join else ""))
 
     def _on_goal(self, data: bytes) -> None:
         msg = deserialize_message(data, PointStamped)
