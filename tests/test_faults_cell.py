@@ -49,8 +49,10 @@ def run_with_fault(tmp_path, mode, segment_s, fault):
 
     def target():
         try:
+            # one process per node in real time runs at d = 2: four hops across processes already take
+            # about one period here (README, real time), and the watchdog clears on on-time answers only
             out["run"] = run_cell(str(scenario(tmp_path, segment_s)), mode, processes=True, bag=bag,
-                                  timeout_s=120.0)
+                                  timeout_s=120.0, pipeline_periods=2 if mode == "realtime" else None)
         except BaseException as exc:  # noqa: BLE001 - re-raised in the test thread
             out["error"] = exc
     thread = threading.Thread(target=target)
