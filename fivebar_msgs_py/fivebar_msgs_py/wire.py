@@ -168,17 +168,29 @@ def encode_joint_state(stamp_ns: int, position, velocity, effort) -> bytes:
                                  float(effort[0]), float(effort[1]), 0.0, 0.0, 0.0)
 
 
+def _fixed_joint_state(data: bytes, size: int, fixed: struct.Struct, constant: tuple, n: int):
+    """(stamp_ns, position, velocity, effort) of bytes in the fixed layout of :func:`_joint_state_layout`
+    for ``n`` joints (one unpack; values checked finite), or None for bytes in any other layout."""
+    if len(data) != size or data[:4] != _LE:
+        return None
+    v = fixed.unpack_from(data, 4)
+    # sec, nsec, block, n positions, block, n velocities, block, n efforts
+    if (v[2], v[3 + n], v[4 + 2 * n]) != constant:
+        return None
+    fields = (v[3:3 + n], v[4 + n:4 + 2 * n], v[5 + 2 * n:5 + 3 * n])
+    for field, values in zip(_JOINT_FIELDS, fields):
+        convert.check_finite(values, f"joint_states.{field}")
+    return (array_stamp(v[0] * 1_000_000_000 + v[1]), *fields)
+
+
 def decode_joint_state(data: bytes):
     """(stamp_ns, position[5], velocity[5], effort[5]) in JOINT_NAMES order, validated as
     :func:`convert.joint_state_arrays` (joints in another order are reordered).
 
     The bytes of :func:`encode_joint_state` are read with one struct unpack; anything else is walked."""
-    if len(data) == _JS_SIZE and data[:4] == _LE:
-        v = _JS_STRUCT.unpack_from(data, 4)
-        if (v[2], v[8], v[14]) == _JS_CONST:
-            for field, values in zip(_JOINT_FIELDS, (v[3:8], v[9:14], v[15:20])):
-                convert.check_finite(values, f"joint_states.{field}")
-            return array_stamp(v[0] * 1_000_000_000 + v[1]), v[3:8], v[9:14], v[15:20]
+    fast = _fixed_joint_state(data, _JS_SIZE, _JS_STRUCT, _JS_CONST, len(JOINT_NAMES))
+    if fast is not None:
+        return fast
     r = CdrReader(data)
     stamp = r.stamp_ns()
     r.raw_string()                                       # frame_id
@@ -215,12 +227,9 @@ def encode_actuated_joint_state(stamp_ns: int, position, velocity, effort) -> by
 def decode_actuated_joint_state(data: bytes):
     """(stamp_ns, position[2], velocity[2], effort[2]) of q11, q21 from any JointState that has them (the
     bytes of :func:`encode_actuated_joint_state` with one unpack, others walked), validated."""
-    if len(data) == _AJS_SIZE and data[:4] == _LE:
-        v = _AJS_STRUCT.unpack_from(data, 4)
-        if (v[2], v[5], v[8]) == _AJS_CONST:
-            for field, values in zip(_JOINT_FIELDS, (v[3:5], v[6:8], v[9:11])):
-                convert.check_finite(values, f"joint_states.{field}")
-            return array_stamp(v[0] * 1_000_000_000 + v[1]), v[3:5], v[6:8], v[9:11]
+    fast = _fixed_joint_state(data, _AJS_SIZE, _AJS_STRUCT, _AJS_CONST, len(ACTUATED_JOINT_NAMES))
+    if fast is not None:
+        return fast
     r = CdrReader(data)
     stamp = r.stamp_ns()
     r.raw_string()                                       # frame_id
