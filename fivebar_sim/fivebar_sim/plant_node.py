@@ -191,6 +191,8 @@ class PlantNode(Node):
         return all(pub.get_subscription_count() > 0 for pub in own)
 
     def _try_start(self) -> None:
+        if self.started:                    # a cancelled timer of the EventsExecutor may still fire
+            return
         now = time.monotonic_ns()
         if self.pub_joints.get_subscription_count() < self.min_state_subscribers or not self._recorder_ready():
             self._matched_since = None
@@ -199,7 +201,7 @@ class PlantNode(Node):
             self._matched_since = now
         if now - self._matched_since < self.start_delay_ns:
             return
-        self._start_timer.cancel()
+        self.destroy_timer(self._start_timer)   # cancel() alone left it firing (2 ms of graph queries each)
         self.started = True
         if self.stop_time_s == rules.NO_STOP_TIME_S:
             self.get_logger().info(f"stop_time_s = {rules.NO_STOP_TIME_S:g}: stepping until shut down")
