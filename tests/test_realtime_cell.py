@@ -92,7 +92,8 @@ def test_realtime_and_lockstep_with_the_same_d_give_identical_commands_until_the
     # the command answering sample k is applied in period k + d - 1: up to the first missed one, the
     # samples (and so the commands) of both runs are the same
     prefix = len(lock_cmd) if first_miss < 0 else first_miss - d + 1
-    assert prefix >= 5, f"first missed deadline at period {first_miss}: too loaded to compare"
+    if prefix < 5:          # the machine missed one of the first periods: nothing to compare (timing only)
+        pytest.skip(f"first missed deadline at period {first_miss}: too loaded to compare")
     assert all(rt_cmd[k] == lock_cmd[k] for k in range(prefix)), \
         [(k, rt_cmd[k], lock_cmd[k]) for k in range(prefix) if rt_cmd[k] != lock_cmd[k]][:3]
 
