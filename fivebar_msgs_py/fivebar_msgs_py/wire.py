@@ -183,6 +183,14 @@ def _fixed_joint_state(data: bytes, size: int, fixed: struct.Struct, constant: t
     return (array_stamp(v[0] * 1_000_000_000 + v[1]), *fields)
 
 
+def _joint_state_head(data: bytes) -> tuple[CdrReader, int, tuple[bytes, ...]]:
+    """A JointState in any layout, walked to its values: (cursor, stamp [ns], joint names as bytes)."""
+    r = CdrReader(data)
+    stamp = r.stamp_ns()
+    r.raw_string()                                       # frame_id
+    return r, stamp, tuple(r.raw_string() for _ in range(r.u32()))
+
+
 def decode_joint_state(data: bytes):
     """(stamp_ns, position[5], velocity[5], effort[5]) in JOINT_NAMES order, validated as
     :func:`convert.joint_state_arrays` (joints in another order are reordered).
@@ -191,10 +199,7 @@ def decode_joint_state(data: bytes):
     fast = _fixed_joint_state(data, _JS_SIZE, _JS_STRUCT, _JS_CONST, len(JOINT_NAMES))
     if fast is not None:
         return fast
-    r = CdrReader(data)
-    stamp = r.stamp_ns()
-    r.raw_string()                                       # frame_id
-    names = tuple(r.raw_string() for _ in range(r.u32()))
+    r, stamp, names = _joint_state_head(data)
     if names == _NAMES:
         order = None
     elif sorted(names) == sorted(_NAMES):
@@ -230,10 +235,7 @@ def decode_actuated_joint_state(data: bytes):
     fast = _fixed_joint_state(data, _AJS_SIZE, _AJS_STRUCT, _AJS_CONST, len(ACTUATED_JOINT_NAMES))
     if fast is not None:
         return fast
-    r = CdrReader(data)
-    stamp = r.stamp_ns()
-    r.raw_string()                                       # frame_id
-    names = tuple(r.raw_string() for _ in range(r.u32()))
+    r, stamp, names = _joint_state_head(data)
     try:
         order = [names.index(n.encode()) for n in ACTUATED_JOINT_NAMES]
     except ValueError:
