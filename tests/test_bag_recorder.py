@@ -90,10 +90,12 @@ def test_recorder_writes_what_the_cell_publishes(ctx, tmp_path):
     np.testing.assert_array_equal(js.log_time, stamps[:n])
     assert bag.metadata["fivebar_writer"]["log_time"] == "sim"
     rosbag2 = yaml.safe_load(bag.metadata["rosbag2"]["serialized_metadata"])
+    # the recorder's own reports of its matched publishers (diagnostics, 10 Hz) are recorded too
+    own_reports = bag.topics["/diagnostics"].count if "/diagnostics" in bag.topics else 0
     assert rosbag2["custom_data"] == {"fivebar_log_time": "sim"} and rosbag2["ros_distro"]
     assert {t["topic_metadata"]["name"]: t["message_count"] for t in rosbag2["topics_with_message_count"]} == \
         {t: d.count for t, d in bag.topics.items()}
-    assert rosbag2["starting_time"]["nanoseconds_since_epoch"] == 0 and rosbag2["message_count"] == 5 * n + 1
+    assert rosbag2["starting_time"]["nanoseconds_since_epoch"] == 0 and rosbag2["message_count"] == 5 * n + 1 + own_reports
     assert js.type_hash == type_hash("sensor_msgs/msg/JointState")          # from the graph
     offered = yaml.safe_load(bag.topics["/planned_path"].qos)
     assert offered[0]["durability"] == "transient_local" and offered[0]["reliability"] == "reliable"

@@ -103,3 +103,18 @@ def test_use_sim_time_on_the_plant_is_refused():
     with graph() as g:
         with pytest.raises(ParameterRefused, match="use_sim_time"):
             g.add(PlantNode, use_sim_time=True)
+
+
+def test_the_first_sample_waits_until_the_recorder_has_matched_the_other_nodes_topics(tmp_path):
+    """The graph lists an endpoint before DDS has matched it: the plant starts only once the recorder
+    reports (on diagnostics) a matched publisher on every recorded topic that another node publishes."""
+    with graph() as g:
+        plant = g.add(PlantNode, mode="lockstep", start_delay_s=0.0, recorder_node="recorder",
+                      recorded_topics=[layout.JOINT_STATES, layout.IMU, layout.CLOCK, layout.DIAGNOSTICS,
+                                       layout.COMMAND])
+        g.add(Recorder, path=str(tmp_path / "r.mcap"))
+        g.spin_for(0.5)
+        assert not plant.started                     # nobody publishes on command: nothing to match
+        g.node("commander").create_publisher(Float64MultiArray, layout.COMMAND, qos.STREAM)
+        assert g.spin_until(lambda: plant.started, 10.0)
+        assert plant._recorder_matched[layout.COMMAND] >= 1

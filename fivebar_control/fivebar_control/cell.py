@@ -61,9 +61,9 @@ STATE_SUBSCRIBERS = 5  # trajectory_generator, ctc, vc, supervisor, recorder
 ACTUATED_ONLY_STATE_SUBSCRIBERS = 2  # state_estimator, recorder
 #: Wall time the plant waits after the graph has matched, before its first sample [s]: one process
 #: matches at once; separate processes need imports and discovery to settle (first message 0.4-0.6 s).
-#: The graph lists an endpoint before DDS has matched it: with 1 s a processes bag now and then missed
-#: the supervisor's first few commands (the recorder cannot say yet when it has matched everything).
-START_DELAY_S = {"one process": 0.2, "processes": 2.0}
+#: (The recorder's own report of its DDS matches gates the first sample too: the graph lists endpoints
+#: before they match, and a processes bag then missed the supervisor's first commands.)
+START_DELAY_S = {"one process": 0.2, "processes": 1.0}
 #: Wall-clock allowances of the runner [s]; none changes a result (lock-step is paced by the commands,
 #: real time by the plant's timer). A run must end within base + per sim second x the scenario's duration
 #: (generous: a loaded 2-core machine runs a lock-step cell at ~1/10 of real time); after the end the

@@ -30,6 +30,7 @@ from fivebar_msgs_py.node_tools import (REALTIME_PARAMETERS, InputGuard, Paramet
 from fivebar_msgs_py.realtime import granted_scheduling
 from fivebar_msgs_py.yamlfile import parse_yaml
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray
@@ -41,6 +42,8 @@ from .plant import FiveBarPlant
 
 #: Topics the recorder of a cell records (and the plant waits for it to subscribe to).
 RECORDED_TOPICS = [t for t in layout.MESSAGE_TYPES if t != layout.GOAL]
+#: The plant's own topics: their match with the recorder is its publishers' subscription count.
+OWN_TOPICS = (layout.JOINT_STATES, layout.IMU, layout.CLOCK, layout.DIAGNOSTICS, layout.PLANT_TRUTH)
 
 PARAMETERS = (
     ParameterSpec("mode", "lockstep", "lockstep (sim time, steps on each command) or realtime (wall clock)",
@@ -155,6 +158,10 @@ class PlantNode(Node):
         self.log = PathLogger(self)
         self.inputs = InputGuard(self)
         self.inputs.subscribe(Float64MultiArray, layout.COMMAND, self._on_command, qos.STREAM)
+        # the recorder's report of the publishers it has matched (DDS, not the graph): read until the start
+        self._recorder_matched: dict[str, int] = {}
+        self._match_sub = self.inputs.subscribe(DiagnosticArray, layout.DIAGNOSTICS, self._on_recorder_matches,
+                                                qos.STREAM) if self.recorder_node else None
         self._start_timer = self.create_timer(p["start_poll_period_s"], self._try_start)
         self._lockstep_poll_period_s = p["lockstep_poll_period_s"]
         self.create_timer(p["graph_check_period_s"], self._watch_command_publishers)
@@ -188,7 +195,17 @@ class PlantNode(Node):
             if not self.get_publishers_info_by_topic(topic):
                 return False
         own = [self.pub_imu, self.pub_diag] + ([self.pub_clock] if self.pub_clock is not None else [])
-        return all(pub.get_subscription_count() > 0 for pub in own)
+        if not all(pub.get_subscription_count() > 0 for pub in own):
+            return False
+        # the graph lists an endpoint before DDS has matched it: the recorder says what it matched
+        return all(self._recorder_matched.get(t, 0) > 0 for t in self.recorded_topics if t not in OWN_TOPICS)
+
+    def _on_recorder_matches(self, data: bytes) -> None:
+        if self.started:
+            return
+        for status in deserialize_message(data, DiagnosticArray).status:
+            if status.name == layout.RECORDER_MATCH_STATUS:
+                self._recorder_matched = {kv.key: int(kv.value) for kv in status.values}
 
     def _try_start(self) -> None:
         if self.started:                    # a cancelled timer of the EventsExecutor may still fire
@@ -202,6 +219,9 @@ class PlantNode(Node):
         if now - self._matched_since < self.start_delay_ns:
             return
         self.destroy_timer(self._start_timer)   # cancel() alone left it firing (2 ms of graph queries each)
+        if self._match_sub is not None:
+            self.destroy_subscription(self._match_sub)
+            self._match_sub = None
         self.started = True
         if self.stop_time_s == rules.NO_STOP_TIME_S:
             self.get_logger().info(f"stop_time_s = {rules.NO_STOP_TIME_S:g}: stepping until shut down")

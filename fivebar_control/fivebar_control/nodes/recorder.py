@@ -38,6 +38,7 @@ import threading
 import time
 
 import yaml
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 
 from fivebar_msgs_py import layout, qos
@@ -55,6 +56,10 @@ ARRAY_STAMP_INDEX = {layout.COMMAND: layout.COMMAND_FIELDS.index("state_stamp_ns
                      layout.DESIRED_MOTION: layout.DESIRED_FIELDS.index("stamp_ns"),
                      layout.SUPERVISOR_STATUS: layout.SUPERVISOR_FIELDS.index("state_stamp_ns")}
 
+
+#: The recorder's report of its matched publishers (DiagnosticStatus name, and how often) [s].
+MATCH_STATUS = layout.RECORDER_MATCH_STATUS
+MATCH_REPORT_PERIOD_S = 0.1
 
 #: MCAP times are uint64 ns; a message stamp outside [0, 2**63) (negative sec, garbage) is not used as one.
 MCAP_TIME_LIMIT_NS = 1 << 63
@@ -136,11 +141,22 @@ class Recorder(Node):
             state["resolved"] = sub.topic_name
             self._subs.append(sub)
             self.message_counts[rel] = 0
+        self._pub_matches = self.create_publisher(DiagnosticArray, layout.DIAGNOSTICS, qos.STREAM)
+        self.create_timer(MATCH_REPORT_PERIOD_S, self._report_matches)
         self._thread = threading.Thread(target=self._write_loop, name="recorder-writer", daemon=True)
         self._thread.start()
         self.get_logger().info(f"recording {len(self._subs)} topics to {self.path} (log time: {self.log_time})")
 
     # ---- callbacks (the executor's thread: receive time and a queue append, nothing else) -----------
+    def _report_matches(self) -> None:
+        """Publishers matched per recorded topic (the DDS match, not the graph's list), on `diagnostics`:
+        the plant starts once the recorder has matched every topic it must record."""
+        status = DiagnosticStatus(name=MATCH_STATUS, hardware_id="fivebar", level=DiagnosticStatus.OK,
+                                  message="matched publishers per topic")
+        status.values = [KeyValue(key=rel, value=str(sub.get_publisher_count()))
+                         for rel, sub in zip(self.message_counts, self._subs)]
+        self._pub_matches.publish(DiagnosticArray(status=[status]))
+
     def _callback(self, rel: str, type_name: str, state: dict):
         index = ARRAY_STAMP_INDEX.get(rel)
         state["topic"] = None
