@@ -236,3 +236,17 @@ def test_replay_refuses_unknown_topics(tmp_path, runs):
         replay(path)
     with pytest.raises(BagError, match="not in the bag"):
         replay(runs[0] / "multi.mcap", topics=["goal"])
+
+
+def test_the_loop_figures_come_from_the_plants_last_status_whoever_reported_last():
+    """Every node reports on diagnostics (refused inputs, the recorder's matches): the bag's loop
+    figures are the plant's last status, not the last message."""
+    from fivebar_control.bag.summary import last_diagnostics
+    from fivebar_msgs_py.layout import PLANT_STATUS, RECORDER_MATCH_STATUS
+
+    def status(name, **values):
+        return {"name": name, "level": 0, "message": "", "hardware_id": "", "values": values}
+    diagnostics = [(1, [status(PLANT_STATUS, deadlines="10")]), (2, [status(PLANT_STATUS, deadlines="20")]),
+                   (3, [status(RECORDER_MATCH_STATUS, command="1")]), (4, [status("ctc_controller inputs")])]
+    assert last_diagnostics(diagnostics) == {"deadlines": "20"}
+    assert last_diagnostics(diagnostics[2:]) == {} and last_diagnostics([]) == {}

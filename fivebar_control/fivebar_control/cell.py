@@ -290,7 +290,7 @@ def run_processes(scenario: Scenario, params: dict[str, dict], timeout_s: float 
 
             def on_diag(msg: DiagnosticArray) -> None:
                 for s in msg.status:
-                    if s.name == "fivebar plant":
+                    if s.name == layout.PLANT_STATUS:
                         status.update({kv.key: kv.value for kv in s.values})
             node.create_subscription(DiagnosticArray, layout.DIAGNOSTICS, on_diag, qos.STREAM)
             ex = make_executor("events", context)

@@ -86,6 +86,8 @@ def array_stamp(stamp_ns: int) -> int:
 def field_index(fields: tuple[str, ...]) -> dict[str, int]:
     return {name: i for i, name in enumerate(fields)}
 
+#: The plant's DiagnosticStatus (watchdog, loop statistics) on `diagnostics`.
+PLANT_STATUS = "fivebar plant"
 #: The DiagnosticStatus in which the recorder reports its matched publishers per topic (key: topic as in
 #: MESSAGE_TYPES, value: count); the plant's first sample waits for it (fivebar_sim.plant_node).
 RECORDER_MATCH_STATUS = "fivebar recorder matches"

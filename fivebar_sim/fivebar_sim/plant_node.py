@@ -389,7 +389,7 @@ class PlantNode(Node):
             return
         stats = self.statistics()
         w = self.watchdog
-        status = DiagnosticStatus(name="fivebar plant", hardware_id="fivebar")
+        status = DiagnosticStatus(name=layout.PLANT_STATUS, hardware_id="fivebar")
         if w.fault:
             status.level, status.message = DiagnosticStatus.ERROR, "watchdog: no valid command, torque zeroed"
         elif self.foreign_publishers:

@@ -58,7 +58,7 @@ def write_report(out: Path, bag: str, summary: dict, info: RunInfo, files: Seque
         lines.append("")
     last = last_diagnostics(info.diagnostics)
     if last:
-        lines += ["Last diagnostics of the bag:", "", "| key | value |", "|---|---|"]
+        lines += ["The plant's last diagnostics in the bag:", "", "| key | value |", "|---|---|"]
         lines += [f"| {k} | {v} |" for k, v in last.items()]
         lines.append("")
     lines.append("Topics: " + ", ".join(f"`{t}` {d['count']}" for t, d in info.topics.items()))

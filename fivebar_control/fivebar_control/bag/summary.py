@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fivebar_msgs_py.layout import PLANT_STATUS
 from fivebar_sim.loop import loop_summary
 from fivebar_sim.parameters import FiveBarParameters, ParameterError, load_parameters
 
@@ -123,7 +124,6 @@ def loop_statistics(info: RunInfo, period_s: float, pipeline_periods: int = 1) -
            "answers": int(latency.size), **_percentiles(latency, "latency"),
            **_percentiles(np.abs(np.diff(a.stamp_ns) * 1e-9 - period_s), "jitter"),
            "longest_miss_run": longest_run(missed)}
-    last = last_diagnostics(info.diagnostics)
     out.update({k: v for k, v in plant_loop(info).items() if k.startswith("watchdog_")})
     return out
 
@@ -146,12 +146,14 @@ def plant_loop(info: RunInfo) -> dict:
     return loop_summary({k: diagnostic_value(v) for k, v in last_diagnostics(info.diagnostics).items()})
 
 
-def last_diagnostics(diagnostics) -> dict:
-    """'status name/key' -> value of the last DiagnosticArray of the bag (key alone with one status)."""
-    if not diagnostics:
-        return {}
-    return {(f"{st['name']}/{k}" if len(diagnostics[-1][1]) > 1 else k): v
-            for st in diagnostics[-1][1] for k, v in st["values"].items()}
+def last_diagnostics(diagnostics, name: str = PLANT_STATUS) -> dict:
+    """key -> value of the last status ``name`` (the plant's) in the bag's diagnostics; other nodes
+    report there too (refused inputs, the recorder's matches)."""
+    for _, statuses in reversed(diagnostics or ()):
+        for st in statuses:
+            if st["name"] == name:
+                return dict(st["values"])
+    return {}
 
 
 def flat_items(summary: dict, prefix: str = ""):

@@ -134,7 +134,7 @@ class TrajectoryGeneratorNode(Node):
     def _on_diagnostics(self, data: bytes) -> None:
         """The plant's watchdog state ('fivebar plant' ERROR: torque zeroed): hold, then re-plan."""
         for name, level in wire.decode_diagnostic_levels(data):
-            if name != "fivebar plant" or self.last_position is None:
+            if name != layout.PLANT_STATUS or self.last_position is None:
                 continue
             t_s = self.plan_time_s(self.last_stamp_ns)
             if level == DiagnosticStatus.ERROR[0]:
