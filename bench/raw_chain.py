@@ -25,7 +25,7 @@ from std_msgs.msg import Float64MultiArray  # noqa: E402
 from fivebar_msgs_py import qos  # noqa: E402
 from fivebar_msgs_py.node_tools import make_executor, spin_until  # noqa: E402
 from fivebar_msgs_py.realtime import SchedulingRequest, apply_scheduling, scheduled  # noqa: E402
-from fivebar_sim.loop import StepScheduler  # noqa: E402
+from fivebar_sim.loop import REALTIME_POLLS_PER_PERIOD, StepScheduler  # noqa: E402
 
 NAMES = ("plant", "traj", "ctc", "vc", "supervisor")
 PERIOD_NS = 1_000_000
@@ -112,7 +112,7 @@ def drive(plant: RawPlant, executor, context, mode: str, seconds: float) -> dict
         plant.advance_lockstep()
         plant.node.create_timer(0.01, plant.advance_lockstep)      # an overdue answer, as the cell's plant
     else:
-        plant.node.create_timer(PERIOD_NS * 1e-9, plant.tick)
+        plant.node.create_timer(PERIOD_NS * 1e-9 / REALTIME_POLLS_PER_PERIOD, plant.tick)   # as the cell's plant
     t0 = time.monotonic()
     spin_until(executor, context, lambda: time.monotonic() - t0 > seconds, timeout_s=0.01)
     wall = time.monotonic() - t0

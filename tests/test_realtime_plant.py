@@ -38,6 +38,17 @@ class Answerer:
         self.node.create_subscription(DiagnosticArray, layout.DIAGNOSTICS, on_diag, qos.STREAM)
 
 
+class OtherProcess:
+    """Where Answerer makes its node: another context, as if another process (no intra-process bus)."""
+
+    def __init__(self, context):
+        self.context = context
+
+    def node(self, name: str):
+        import rclpy
+        return rclpy.create_node(name, context=self.context)
+
+
 def realtime_plant(g, **extra):
     return g.add(PlantNode, mode="realtime", start_delay_s=0.0, min_state_subscribers=1, lockstep_wait_s=0.05,
                  **extra)
@@ -118,3 +129,42 @@ def test_the_first_sample_waits_until_the_recorder_has_matched_the_other_nodes_t
         g.node("commander").create_publisher(Float64MultiArray, layout.COMMAND, qos.STREAM)
         assert g.spin_until(lambda: plant.started, 10.0)
         assert plant._recorder_matched[layout.COMMAND] >= 1
+
+
+def test_with_the_intra_process_bus_a_foreign_publisher_on_command_is_still_a_fault():
+    """One-process cell (intra-process bus): the plant takes `command` from the bus only, so an outside
+    publisher's commands never arrive, and the graph check still finds it and refuses every command."""
+    import rclpy
+    from rclpy.context import Context
+    from fivebar_msgs_py import intra_process, wire
+    from fivebar_msgs_py.node_tools import InputGuard, Output, make_executor
+    from rosgraph import Graph
+
+    g = Graph()
+    intra_process.attach(g.context)
+    outside = Context()
+    rclpy.init(context=outside, args=[])
+    try:
+        plant = realtime_plant(g, command_source="supervisor")
+        supervisor = g.node("supervisor")
+        pub = Output(supervisor, Float64MultiArray, layout.COMMAND, qos.STREAM)
+        InputGuard(supervisor).subscribe(JointState, layout.JOINT_STATES, lambda d: pub.publish(
+            wire.encode_command((0.05, -0.05), layout.array_stamp(wire.decode_joint_state(d)[0]))), qos.STREAM)
+        assert g.spin_until(lambda: plant.scheduler.stats.n_latencies > 50, 10.0), plant.statistics()
+        assert plant.foreign_publishers == []
+        intruder = Answerer(OtherProcess(outside), "intruder", torque=(1.5, 1.5))     # DDS only
+        ex = make_executor("events", outside)
+        ex.add_node(intruder.node)
+        refused_before = plant.scheduler.refused["foreign_publisher"]
+
+        def both_spun():
+            ex.spin_once(timeout_sec=0.0)
+            return plant.scheduler.refused["foreign_publisher"] > refused_before + 20 and \
+                plant.foreign_publishers == ["intruder"]        # its node's name may resolve a little later
+        assert g.spin_until(both_spun, 10.0), (plant.foreign_publishers, plant.statistics())
+        assert (1.5, 1.5) not in intruder.efforts and all(e[0] != 1.5 for e in intruder.efforts)
+        intruder.node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=outside)
+        intra_process.detach(g.context)
+        g.close()

@@ -9,6 +9,7 @@ function as `fivebar sim`, so both print the same keys.
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import tempfile
@@ -20,7 +21,7 @@ import yaml
 from rclpy.context import Context
 from rclpy.parameter import Parameter
 
-from fivebar_msgs_py import layout
+from fivebar_msgs_py import intra_process, layout
 from fivebar_msgs_py.node_tools import StopRequest, make_executor, spin_until
 from fivebar_msgs_py.realtime import DEFAULT_RT_PRIORITY, SchedulingRequest, granted_scheduling, scheduled
 from fivebar_sim.loop import PIPELINE_PERIODS, loop_summary
@@ -80,6 +81,28 @@ BAG_NAME_CHARACTERS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTU
 #: realtime.DEFAULT_RT_PRIORITY) plus the node's offset; the control path is high, whatever only watches (recorder, drawing) stays normal.
 RT_PRIORITY_OFFSETS = {"plant": 0, "state_estimator": -1, "ctc_controller": -1, "vc_controller": -1,
                        "supervisor": -1, "trajectory_generator": -2}
+
+
+#: Fast DDS publication mode of a real-time one-process cell (unless RMW_FASTRTPS_PUBLICATION_MODE is set):
+#: with the intra-process bus, DDS serves only the watchers' processes, and the asynchronous mode hands
+#: that to Fast DDS's thread. Measured (paper, SCHED_FIFO, quiet): deadline fraction 0.92-0.97
+#: synchronous, 0.97-0.99 asynchronous.
+REALTIME_PUBLICATION_MODE = "ASYNCHRONOUS"
+
+
+@contextlib.contextmanager
+def publication_mode(mode: str | None):
+    """RMW_FASTRTPS_PUBLICATION_MODE = ``mode`` while a context is initialised (rmw reads it then), unless
+    the user set it; None: unchanged."""
+    name = "RMW_FASTRTPS_PUBLICATION_MODE"
+    if mode is None or name in os.environ:
+        yield
+        return
+    os.environ[name] = mode
+    try:
+        yield
+    finally:
+        os.environ.pop(name, None)
 
 
 def ros_environment() -> dict[str, str]:
@@ -206,7 +229,10 @@ def run_in_process(scenario: Scenario, params: dict[str, dict], mode: str, execu
 def _run_in_process(scenario: Scenario, params: dict[str, dict], mode: str, executor: str,
                     timeout_s: float | None) -> tuple[dict, dict]:
     context = Context()
-    rclpy.init(context=context, args=[])
+    with publication_mode(REALTIME_PUBLICATION_MODE if mode == "realtime" else None):
+        rclpy.init(context=context, args=[])
+    if mode == "realtime":
+        intra_process.attach(context)   # the control path's samples between its nodes without DDS
     nodes = {}
     outside = [n for n in cell_nodes(scenario) if mode == "realtime" and n in OUT_OF_PROCESS_WATCHERS]
     watchers = _watcher_processes(scenario, params, outside)
@@ -248,6 +274,7 @@ def _run_in_process(scenario: Scenario, params: dict[str, dict], mode: str, exec
             for n in nodes.values():
                 n.destroy_node()
             rclpy.try_shutdown(context=context)
+            intra_process.detach(context)
             if watchers.commands:
                 os.unlink(watchers.commands[outside[0]][-1])
 

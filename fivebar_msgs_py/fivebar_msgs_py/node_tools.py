@@ -26,6 +26,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 
 from . import layout, qos
+from .intra_process import BusSubscription, bus_of
 from .realtime import MAX_PRIORITY, SchedulingError, apply_scheduling, request_from_ros_args
 from .rules import Rule
 from .yamlfile import YamlInputError, parse_yaml
@@ -198,14 +199,24 @@ class InputGuard:
         """Samples refused so far, all topics and reasons."""
         return sum(self.refusals.values())
 
-    def subscribe(self, msg_type, topic: str, handle: Callable[[bytes], None], qos_profile) -> Subscription:
-        """A raw subscription whose callback runs ``handle(cdr_bytes)`` under the guard."""
+    def subscribe(self, msg_type, topic: str, handle: Callable[[bytes], None],
+                  qos_profile) -> Subscription | BusSubscription:
+        """A raw subscription whose callback runs ``handle(cdr_bytes)`` under the guard; on the context's
+        intra-process bus (fivebar_msgs_py.intra_process) when it carries ``topic``."""
         def callback(data: bytes) -> None:
             try:
                 handle(data)
             except Exception as exc:  # noqa: BLE001 - any input must not kill the node: refuse and count it
                 self.refuse(topic, exc)
+        bus = bus_of(self.node.context)
+        if bus is not None and bus.carries(topic):
+            return bus.subscribe(self.node.resolve_topic_name(topic), self.node.get_name(), callback)
         return self.node.create_subscription(msg_type, topic, callback, qos_profile, raw=True)
+
+    def intra_process(self, topic: str) -> bool:
+        """Whether this node takes ``topic`` from the intra-process bus (not from DDS)."""
+        bus = bus_of(self.node.context)
+        return bus is not None and bus.carries(topic)
 
     def refuse(self, topic: str, exc: Exception) -> None:
         """Count one refused sample of ``topic``; log it unless that (topic, reason) was logged lately."""
@@ -239,6 +250,29 @@ class InputGuard:
         if total != self._reported and self.node.context.ok():
             self._reported = total
             self._pub.publish(DiagnosticArray(status=[self.status()]))
+
+
+class Output:
+    """The one way a node of the cell publishes a per-period topic: serialized samples (fivebar_msgs_py.wire)
+    on DDS, and to the subscribers of the same process over the context's intra-process bus when it
+    carries ``topic`` (fivebar_msgs_py.intra_process)."""
+
+    def __init__(self, node: Node, msg_type, topic: str, qos_profile):
+        self.publisher = node.create_publisher(msg_type, topic, qos_profile)
+        self.topic_name = self.publisher.topic_name
+        bus = bus_of(node.context)
+        self._bus = bus if bus is not None and bus.carries(topic) else None
+
+    def publish(self, data: bytes) -> None:
+        if self._bus is not None:
+            self._bus.publish(self.topic_name, data, self.publisher)    # DDS after the in-process chain
+        else:
+            self.publisher.publish(data)
+
+    def get_subscription_count(self) -> int:
+        """Subscribers on DDS and, with a bus, in this process."""
+        local = self._bus.subscriber_count(self.topic_name) if self._bus is not None else 0
+        return self.publisher.get_subscription_count() + local
 
 
 class StopRequest:
@@ -297,9 +331,17 @@ def make_executor(kind: str = "events", context=None):
 
 
 def spin_until(executor, context, done: Callable[[], bool] = lambda: False, timeout_s: float = 0.05) -> None:
-    """spin_once in a loop until ``done()`` or the context shuts down (SIGINT/SIGTERM)."""
+    """spin_once in a loop until ``done()`` or the context shuts down (SIGINT/SIGTERM); with an
+    intra-process bus on ``context``, its queued samples are delivered between executor callbacks (the
+    executor is not kept waiting while samples are queued)."""
+    bus = bus_of(context)
+    if bus is None:
+        while context.ok() and not done():
+            executor.spin_once(timeout_sec=timeout_s)
+        return
     while context.ok() and not done():
-        executor.spin_once(timeout_sec=timeout_s)
+        executor.spin_once(timeout_sec=0.0 if bus.pending else timeout_s)
+        bus.deliver()
 
 
 def run_nodes(factories: Iterable[Callable[[], Node]], args: list[str] | None = None,

@@ -25,7 +25,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from fivebar_msgs_py import layout, qos, rules, wire
 from fivebar_msgs_py.convert import MessageError, command_fields, ns_to_time
 from fivebar_msgs_py.layout import array_stamp
-from fivebar_msgs_py.node_tools import (REALTIME_PARAMETERS, InputGuard, ParameterRefused, ParameterSpec,
+from fivebar_msgs_py.node_tools import (REALTIME_PARAMETERS, InputGuard, Output, ParameterRefused, ParameterSpec,
                                         PathLogger, declare_parameters, run_nodes, yaml_mapping_problem)
 from fivebar_msgs_py.realtime import granted_scheduling
 from fivebar_msgs_py.yamlfile import parse_yaml
@@ -36,7 +36,7 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray
 
 from .dynamics import BACKENDS, DEFAULT_BACKEND
-from .loop import MODES, PIPELINE_PERIODS, StepScheduler
+from .loop import MODES, PIPELINE_PERIODS, REALTIME_POLLS_PER_PERIOD, StepScheduler
 from .parameters import ParameterError, load_parameters
 from .plant import FiveBarPlant
 
@@ -148,16 +148,19 @@ class PlantNode(Node):
         self.origin_ns = 0              # stamp of step 0
         self._matched_since = None
 
-        self.pub_joints = self.create_publisher(JointState, layout.JOINT_STATES, qos.STREAM)
-        self.pub_imu = self.create_publisher(Imu, layout.IMU, qos.STREAM)
+        self.pub_joints = Output(self, JointState, layout.JOINT_STATES, qos.STREAM)
+        self.pub_imu = Output(self, Imu, layout.IMU, qos.STREAM)
         self.actuated_only = self.params.sensing == "actuated_only"
-        self.pub_truth = self.create_publisher(Float64MultiArray, layout.PLANT_TRUTH, qos.STREAM) \
+        self.pub_truth = Output(self, Float64MultiArray, layout.PLANT_TRUTH, qos.STREAM) \
             if self.actuated_only else None
         self.pub_clock = self.create_publisher(Clock, layout.CLOCK, qos.CLOCK) if self.mode == "lockstep" else None
         self.pub_diag = self.create_publisher(DiagnosticArray, layout.DIAGNOSTICS, qos.STREAM)
         self.log = PathLogger(self)
         self.inputs = InputGuard(self)
         self.inputs.subscribe(Float64MultiArray, layout.COMMAND, self._on_command, qos.STREAM)
+        # commands over DDS: a new publisher is checked at its first command; over the intra-process bus
+        # no sample from outside the process arrives, and the periodic graph check finds foreign publishers
+        self._check_publishers_each_command = not self.inputs.intra_process(layout.COMMAND)
         # the recorder's report of the publishers it has matched (DDS, not the graph): read until the start
         self._recorder_matched: dict[str, int] = {}
         self._match_sub = self.inputs.subscribe(DiagnosticArray, layout.DIAGNOSTICS, self._on_recorder_matches,
@@ -169,8 +172,9 @@ class PlantNode(Node):
         # first fires tens of ms late, measured here), idle until the loop's clock starts
         self._last_timer_ns = 0
         if self.mode == "realtime":
-            self.create_timer(self.dt_ns * 1e-9, self._realtime_tick)
-        self.create_timer(p["diagnostics_period_s"], self.publish_diagnostics)
+            self.create_timer(self.dt_ns * 1e-9 / REALTIME_POLLS_PER_PERIOD, self._realtime_tick)
+        self._diagnostics_due = False   # real time: the periodic diagnostics wait for the next answer
+        self.create_timer(p["diagnostics_period_s"], self._diagnostics_timer)
 
     # ---- start-up ---------------------------------------------------------------------------
     def _parameter_changed(self, name, value) -> None:
@@ -194,7 +198,7 @@ class PlantNode(Node):
                 return False
             if not self.get_publishers_info_by_topic(topic):
                 return False
-        own = [self.pub_imu, self.pub_diag] + ([self.pub_clock] if self.pub_clock is not None else [])
+        own = [self.pub_imu.publisher, self.pub_diag]     # DDS matches (the recorder), not in-process ones + ([self.pub_clock] if self.pub_clock is not None else [])
         if not all(pub.get_subscription_count() > 0 for pub in own):
             return False
         # the graph lists an endpoint before DDS has matched it: the recorder says what it matched
@@ -324,8 +328,9 @@ class PlantNode(Node):
             raise                           # counted and reported by the input guard as well
         if not self.started or self.finished:
             return
-        if self.count_publishers(layout.COMMAND) != self._command_publishers:
-            self._check_command_publishers()        # a publisher came or went: who is it (5 us when none did)
+        if self._check_publishers_each_command and \
+                self.count_publishers(layout.COMMAND) != self._command_publishers:
+            self._check_command_publishers()        # a publisher came or went: who is it (21 us when none did)
         if self.foreign_publishers:
             reason = self.scheduler.refuse_foreign(f"{self.foreign_publishers} also publish on `command`")
         else:
@@ -338,6 +343,8 @@ class PlantNode(Node):
             now = time.monotonic_ns()
             self._start_clock(self._last_timer_ns if now - self._last_timer_ns < self.dt_ns else now)
         self._flush_imu()                   # the answer is taken: the sample's IMU, off the critical path
+        if self._diagnostics_due:
+            self.publish_diagnostics()      # and the periodic diagnostics (0.3-2 ms), in the period's slack
 
     def _watch_command_publishers(self) -> None:
         """The periodic check: the publisher count (~20 us); the names (milliseconds) only when it changed
@@ -384,7 +391,15 @@ class PlantNode(Node):
             self._last_event_report_ns = now
             self.publish_diagnostics()
 
+    def _diagnostics_timer(self) -> None:
+        """The periodic diagnostics: now, or while the real-time clock runs after the next answer."""
+        if self.clock_started and not self.finished:
+            self._diagnostics_due = True
+        else:
+            self.publish_diagnostics()
+
     def publish_diagnostics(self) -> None:
+        self._diagnostics_due = False
         if not self.context.ok():
             return
         stats = self.statistics()

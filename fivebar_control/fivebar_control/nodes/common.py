@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from fivebar_msgs_py import layout, qos, rules, wire
 from fivebar_msgs_py.convert import MessageError, desired_values
-from fivebar_msgs_py.node_tools import InputGuard, ParameterRefused, ParameterSpec, declare_parameters
+from fivebar_msgs_py.node_tools import InputGuard, Output, ParameterRefused, ParameterSpec, declare_parameters
 from fivebar_sim.loop import AnswerDeadline
 from fivebar_sim.parameters import FiveBarParameters, ParameterError
 from rclpy.node import Node
@@ -134,7 +134,7 @@ class CandidateNode(SampleJoinNode):
         ) + MODEL_PARAMETERS, on_change=self._parameter_changed)
         self.model = ControlModel(node_model(self, values))
         self.law = self.make_law(self.model, values["kp"], values["kd"])
-        self.pub = self.create_publisher(Float64MultiArray, self.topic, qos.STREAM)
+        self.pub = Output(self, Float64MultiArray, self.topic, qos.STREAM)
         self.inputs.subscribe(Float64MultiArray, layout.DESIRED_MOTION, self._on_desired, qos.STREAM)
 
     def _parameter_changed(self, name: str, value) -> None:

@@ -20,7 +20,7 @@ from __future__ import annotations
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from fivebar_msgs_py import layout, qos, rules, wire
 from fivebar_msgs_py.convert import ns_to_time
-from fivebar_msgs_py.node_tools import InputGuard, ParameterRefused, ParameterSpec, declare_parameters, run_nodes
+from fivebar_msgs_py.node_tools import InputGuard, Output, ParameterRefused, ParameterSpec, declare_parameters, run_nodes
 from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray
@@ -53,8 +53,8 @@ class StateEstimatorNode(Node):
             raise ParameterRefused(f"{self.node_name}: {exc}") from None
         self.join = StampJoin(("state", "imu"))
         self.origin_ns: int | None = None       # stamp of the first sample: the estimator's time origin
-        self.pub_joints = self.create_publisher(JointState, layout.ESTIMATED_JOINT_STATES, qos.STREAM)
-        self.pub_state = self.create_publisher(Float64MultiArray, layout.ESTIMATOR_STATE, qos.STREAM)
+        self.pub_joints = Output(self, JointState, layout.ESTIMATED_JOINT_STATES, qos.STREAM)
+        self.pub_state = Output(self, Float64MultiArray, layout.ESTIMATOR_STATE, qos.STREAM)
         self.pub_diag = self.create_publisher(DiagnosticArray, layout.DIAGNOSTICS, qos.STREAM)
         self.inputs = InputGuard(self)
         self.inputs.subscribe(JointState, layout.JOINT_STATES, self._on_state, qos.STREAM)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from fivebar_msgs_py import layout, qos, rules, wire
 from fivebar_msgs_py.convert import MessageError, command_fields
-from fivebar_msgs_py.node_tools import ParameterSpec, PathLogger, declare_parameters, run_nodes
+from fivebar_msgs_py.node_tools import Output, ParameterSpec, PathLogger, declare_parameters, run_nodes
 from std_msgs.msg import Float64MultiArray
 
 from ..model import ControlModel
@@ -39,8 +39,8 @@ class SupervisorNode(SampleJoinNode):
             self.join = StampJoin(("state", "ctc"))
         self.no_finite = 0
         self.log = PathLogger(self)
-        self.pub_command = self.create_publisher(Float64MultiArray, layout.COMMAND, qos.STREAM)
-        self.pub_status = self.create_publisher(Float64MultiArray, layout.SUPERVISOR_STATUS, qos.STREAM)
+        self.pub_command = Output(self, Float64MultiArray, layout.COMMAND, qos.STREAM)
+        self.pub_status = Output(self, Float64MultiArray, layout.SUPERVISOR_STATUS, qos.STREAM)
         self.inputs.subscribe(Float64MultiArray, layout.CTC_COMMAND, lambda m: self._on_candidate("ctc", m),
                               qos.STREAM)
         if not self.ctc_only:

@@ -22,7 +22,7 @@ import numpy as np
 from fivebar_msgs_py import layout, qos, rules, wire
 from fivebar_msgs_py.convert import planned_path_msg
 from fivebar_msgs_py.layout import array_stamp
-from fivebar_msgs_py.node_tools import (InputGuard, ParameterRefused, ParameterSpec, PathLogger, declare_parameters,
+from fivebar_msgs_py.node_tools import (InputGuard, Output, ParameterRefused, ParameterSpec, PathLogger, declare_parameters,
                                         run_nodes)
 from fivebar_sim.kinematics import FiveBarKinematics
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -90,7 +90,7 @@ class TrajectoryGeneratorNode(Node):
         self.last_position = None
         self.refused_goals = 0
         self.last_refusal = ""
-        self.pub_desired = self.create_publisher(Float64MultiArray, layout.DESIRED_MOTION, qos.STREAM)
+        self.pub_desired = Output(self, Float64MultiArray, layout.DESIRED_MOTION, qos.STREAM)
         self.pub_path = self.create_publisher(PoseArray, layout.PLANNED_PATH, qos.LATCHED)
         self.log = PathLogger(self)
         self.inputs = InputGuard(self)

@@ -1,0 +1,139 @@
+"""The intra-process bus of a one-process cell (fivebar_msgs_py.intra_process), without a graph, and wired
+into real nodes on a private context: what the in-process subscribers get, what DDS still carries."""
+from __future__ import annotations
+
+import time
+
+import pytest
+from fivebar_msgs_py import intra_process, layout, qos, wire
+from fivebar_msgs_py.intra_process import IntraProcessBus
+
+
+class FakePublisher:
+    def __init__(self, log, name):
+        self.log, self.name = log, name
+
+    def publish(self, data):
+        self.log.append(("dds", self.name, data))
+
+
+def test_samples_reach_every_subscriber_in_publish_order_and_never_inside_publish():
+    bus, log = IntraProcessBus(), []
+    depth = {"in_callback": False}
+
+    def subscriber(name):
+        def callback(data):
+            assert not depth["in_callback"]     # no delivery re-enters a running callback
+            depth["in_callback"] = True
+            log.append((name, data))
+            if name == "a" and data == b"1":
+                bus.publish("/t2", b"reply")     # queued, delivered after this callback returns
+                assert log[-1] == ("a", b"1")
+            depth["in_callback"] = False
+        return callback
+    bus.subscribe("/t", "a", subscriber("a"))
+    bus.subscribe("/t", "b", subscriber("b"))
+    bus.subscribe("/t2", "c", subscriber("c"))
+    bus.publish("/t", b"1")
+    bus.publish("/t", b"2")
+    assert log == [] and bus.pending == 4       # nothing runs inside publish
+    assert bus.deliver() == 5
+    assert log == [("a", b"1"), ("b", b"1"), ("a", b"2"), ("b", b"2"), ("c", b"reply")]
+    assert bus.pending == 0
+
+
+def test_dds_copies_leave_after_the_in_process_chain_in_publish_order():
+    bus, log = IntraProcessBus(), []
+    dds = {name: FakePublisher(log, name) for name in ("state", "command")}
+    bus.subscribe("/state", "controller", lambda d: bus.publish("/command", b"u" + d, dds["command"]))
+    bus.subscribe("/command", "plant", lambda d: log.append(("plant", d)))
+    bus.publish("/state", b"0", dds["state"])
+    bus.deliver()
+    assert log == [("plant", b"u0"), ("dds", "state", b"0"), ("dds", "command", b"u0")]
+
+
+def test_a_chain_that_never_ends_gives_the_executor_a_turn():
+    bus = IntraProcessBus(deliveries_per_turn=10)
+    count = [0]
+
+    def echo(data):
+        count[0] += 1
+        bus.publish("/loop", data)
+    bus.subscribe("/loop", "echo", echo)
+    bus.publish("/loop", b"x")
+    assert bus.deliver() == 10 and count[0] == 10 and bus.pending == 1
+
+
+def test_subscriber_counts_and_unsubscribe():
+    bus = IntraProcessBus()
+    sub = bus.subscribe("/t", "recorder", lambda d: None)
+    bus.subscribe("/t", "plant", lambda d: None)
+    assert bus.subscriber_count("/t") == 2 and bus.subscriber_names("/t") == ["recorder", "plant"]
+    sub.destroy()
+    assert bus.subscriber_names("/t") == ["plant"] and bus.subscriber_count("/other") == 0
+    assert bus.carries(layout.JOINT_STATES) and bus.carries(layout.COMMAND)
+    assert not bus.carries(layout.GOAL) and not bus.carries(layout.DIAGNOSTICS)   # not per-period
+
+
+@pytest.fixture
+def bus_graph():
+    from rosgraph import Graph
+    g = Graph()
+    bus = intra_process.attach(g.context)
+    yield g, bus
+    intra_process.detach(g.context)
+    g.close()
+
+
+def test_in_process_nodes_take_the_bus_and_dds_still_carries_every_sample(bus_graph):
+    """A controller in the bus's context gets its samples over the bus (no DDS subscription of its own),
+    answers them, and an observer in another context still receives every sample and answer on DDS."""
+    import rclpy
+    from rclpy.context import Context
+    from fivebar_msgs_py.node_tools import InputGuard, Output, make_executor
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    g, bus = bus_graph
+    plant, controller = g.node("plant"), g.node("controller")
+    pub_state = Output(plant, JointState, layout.JOINT_STATES, qos.STREAM)
+    pub_command = Output(controller, Float64MultiArray, layout.COMMAND, qos.STREAM)
+    got = {"controller": [], "plant": []}
+
+    def on_state(data):
+        stamp, position, velocity, _ = wire.decode_joint_state(data)
+        got["controller"].append(stamp)
+        pub_command.publish(wire.encode_command((0.1, -0.1), layout.array_stamp(stamp)))
+    InputGuard(controller).subscribe(JointState, layout.JOINT_STATES, on_state, qos.STREAM)
+    InputGuard(plant).subscribe(Float64MultiArray, layout.COMMAND,
+                                lambda d: got["plant"].append(wire.decode_array(d)[2]), qos.STREAM)
+    assert controller.count_subscribers(layout.JOINT_STATES) == 0      # not on DDS: over the bus
+    assert pub_state.get_subscription_count() == 1                   # the bus's subscriber counts
+
+    outside = Context()
+    rclpy.init(context=outside, args=[])
+    try:
+        observer = rclpy.create_node("observer", context=outside)
+        seen = {layout.JOINT_STATES: 0, layout.COMMAND: 0}
+        for topic, cls in ((layout.JOINT_STATES, JointState), (layout.COMMAND, Float64MultiArray)):
+            observer.create_subscription(cls, topic, lambda d, t=topic: seen.__setitem__(t, seen[t] + 1),
+                                         qos.STREAM, raw=True)
+        ex = make_executor("events", outside)
+        ex.add_node(observer)
+        t_end = time.monotonic() + 10
+        while pub_state.publisher.get_subscription_count() < 1 or pub_command.publisher.get_subscription_count() < 1:
+            assert time.monotonic() < t_end, "observer never matched"
+            g.spin_for(0.01)
+        n = 50
+        for k in range(n):
+            pub_state.publish(wire.encode_joint_state(k * 1_000_000, (0.1,) * 5, (0.0,) * 5, (0.0,) * 5))
+            assert got["controller"] == list(range(0, k * 1_000_000, 1_000_000))     # not delivered in publish
+            g.spin_until(lambda: len(got["plant"]) == k + 1, 5.0)
+        assert got["plant"] == [float(k * 1_000_000) for k in range(n)]
+        t_end = time.monotonic() + 10
+        while min(seen.values()) < n and time.monotonic() < t_end:
+            ex.spin_once(timeout_sec=0.01)
+        assert seen == {layout.JOINT_STATES: n, layout.COMMAND: n}
+        observer.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=outside)
