@@ -25,8 +25,9 @@ from fivebar_msgs_py import intra_process, layout
 from fivebar_msgs_py.node_tools import StopRequest, make_executor, spin_until
 from fivebar_msgs_py.realtime import DEFAULT_RT_PRIORITY, SchedulingRequest, granted_scheduling, scheduled
 from fivebar_sim.loop import PIPELINE_PERIODS, loop_summary
+from fivebar_sim.plant_node import RECORDABLE_TOPICS
 
-from .bag.summary import diagnostic_value
+from .bag.summary import diagnostic_value, estimation_keys
 from .node_parameters import scenario_parameters
 from .scenario import Scenario, load_scenario
 from .supervision import ProcessSupervisor, node_command
@@ -78,9 +79,14 @@ SETTLE_S = 0.1
 #: Characters a scenario name keeps in the default bag file name (others become '_').
 BAG_NAME_CHARACTERS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_.")
 #: SCHED_FIFO priority of a real-time cell's nodes (ros2_control's convention): --rt-priority P (default
-#: realtime.DEFAULT_RT_PRIORITY) plus the node's offset; the control path is high, whatever only watches (recorder, drawing) stays normal.
-RT_PRIORITY_OFFSETS = {"plant": 0, "state_estimator": -1, "ctc_controller": -1, "vc_controller": -1,
-                       "supervisor": -1, "trajectory_generator": -2}
+#: realtime.DEFAULT_RT_PRIORITY) plus the node's offset; whatever only watches (recorder, drawing) stays at
+#: normal priority. The control path shares one priority: a subscriber above its publisher preempts it
+#: inside ``publish`` (the wake-up of a higher SCHED_FIFO task is immediate), so the publisher pays for
+#: the subscriber's callback. Measured across processes with the trajectory generator 2 below the plant
+#: and 1 below the controllers: its publish took 560 us at the median, its queue grew to 60 ms and the
+#: cell never recovered from its first watchdog fault (0 of 8 crossings); with one priority 6 of 8.
+RT_PRIORITY_OFFSETS = {"plant": 0, "state_estimator": 0, "ctc_controller": 0, "vc_controller": 0,
+                       "supervisor": 0, "trajectory_generator": 0}
 
 
 #: Fast DDS publication mode of a real-time one-process cell (unless RMW_FASTRTPS_PUBLICATION_MODE is set):
@@ -149,6 +155,9 @@ def node_parameters(scenario: Scenario, mode: str, bag_path: Path, processes: bo
         for name in ESTIMATE_READERS:
             params[name] = {**params.get(name, {}), "state_topic": layout.ESTIMATED_JOINT_STATES}
         plant["min_state_subscribers"] = ACTUATED_ONLY_STATE_SUBSCRIBERS
+        # the bag holds the estimate and the truth too (the summary's estimation keys); the plant waits for them
+        params["recorder"] = {**params["recorder"], "topics": list(layout.ALL_MESSAGE_TYPES)}
+        plant["recorded_topics"] = RECORDABLE_TOPICS
     metadata = yaml.safe_dump({"scenario": dict(scenario.source), "scenario_name": scenario.name, "mode": mode,
                                "controller": scenario.controller,
                                "parameters": scenario.plant_params.to_mapping(),
@@ -390,10 +399,6 @@ def run_cell(scenario: str | Path | Scenario, mode: str = "lockstep", *, process
         scenario = load_scenario(scenario)
     if controller:
         scenario = scenario.with_controller(controller)
-    if "state_estimator" in cell_nodes(scenario):
-        raise ValueError("sensing: actuated_only runs headless (fivebar sim) and on the node graph (the nodes of "
-                         "cell_nodes, tests/test_estimator_cell.py), but `fivebar cell` summarises from the bag, "
-                         "whose reader takes five-joint joint_states: not yet for actuated-only sensing")
     bag_path = prepare_bag_path(bag if bag else default_bag_path(scenario, mode), overwrite or not bag)
     params = node_parameters(scenario, mode, bag_path, processes, rt_priority, pipeline_periods)
     if processes:
@@ -412,5 +417,6 @@ def run_cell(scenario: str | Path | Scenario, mode: str = "lockstep", *, process
         return CellRun({"scenario": scenario.name, "mode": mode, "periods": 0, **events}, bag_path, stats, counts)
     summary = {"scenario": scenario.name, "mode": mode,
                **summarize(record, scenario.plant_params, scenario.planned_crossings(), scenario.controller),
-               **scenario.summary_notes(), "loop": loop_summary(stats), **events}
+               **estimation_keys(info, scenario.model_params), **scenario.summary_notes(),
+               "loop": loop_summary(stats), **events}
     return CellRun(summary, bag_path, stats, counts or dict(info.counts))
