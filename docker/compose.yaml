@@ -27,7 +27,7 @@ x-cell: &cell
   stop_signal: SIGINT
   stop_grace_period: 10s
   # Real time (FIVEBAR_MODE=realtime): each node sets SCHED_FIFO for itself before rclpy starts, at its
-  # `realtime_priority` from the parameter file (40 for the whole control path, the recorder and the
+  # `realtime_priority` from the parameter file (40 for the whole control path, the recorder 30, the
   # drawing normal; fivebar_control.cell.realtime_parameters); these grant it. A node
   # that is refused runs on with one warning.
   cap_add: [SYS_NICE]

@@ -79,14 +79,17 @@ SETTLE_S = 0.1
 #: Characters a scenario name keeps in the default bag file name (others become '_').
 BAG_NAME_CHARACTERS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789-_.")
 #: SCHED_FIFO priority of a real-time cell's nodes (ros2_control's convention): --rt-priority P (default
-#: realtime.DEFAULT_RT_PRIORITY) plus the node's offset; whatever only watches (recorder, drawing) stays at
-#: normal priority. The control path shares one priority: a subscriber above its publisher preempts it
+#: realtime.DEFAULT_RT_PRIORITY) plus the node's offset; the drawing (it only watches, and may drop frames)
+#: stays at normal priority. The control path shares one priority: a subscriber above its publisher preempts it
 #: inside ``publish`` (the wake-up of a higher SCHED_FIFO task is immediate), so the publisher pays for
 #: the subscriber's callback. Measured across processes with the trajectory generator 2 below the plant
 #: and 1 below the controllers: its publish took 560 us at the median, its queue grew to 60 ms and the
 #: cell never recovered from its first watchdog fault (0 of 8 crossings); with one priority 6 of 8.
+#: The recorder runs SCHED_FIFO too, 10 below: it never delays a control callback, and it is not starved
+#: as it was at normal priority, when a real-time run across processes (both cores busy) lost up to two
+#: thirds of joint_states in the recorder (the writers' histories overflowed); 0 lost at 10 below.
 RT_PRIORITY_OFFSETS = {"plant": 0, "state_estimator": 0, "ctc_controller": 0, "vc_controller": 0,
-                       "supervisor": 0, "trajectory_generator": 0}
+                       "supervisor": 0, "trajectory_generator": 0, "recorder": -10}
 
 
 #: Fast DDS publication mode of a real-time one-process cell (unless RMW_FASTRTPS_PUBLICATION_MODE is set):

@@ -10,6 +10,13 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,
                     durability=DurabilityPolicy.VOLATILE)
+#: What a publisher of a per-period stream keeps for readers that lag (the recorder, a drawing at normal
+#: priority while the control path runs SCHED_FIFO): a reliable writer drops its oldest sample when its
+#: history is full, acknowledged or not. With 100 (one tenth of a second) a starved recorder process lost
+#: two thirds of joint_states in a real-time run across processes; 2000 is two seconds. Readers keep
+#: their own depth (STREAM, RECORDER).
+STREAM_PUBLISHER = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000, reliability=ReliabilityPolicy.RELIABLE,
+                              durability=DurabilityPolicy.VOLATILE)
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 CLOCK = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE,

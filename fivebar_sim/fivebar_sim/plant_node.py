@@ -42,8 +42,11 @@ from .plant import FiveBarPlant
 
 #: Topics the recorder of a cell records (and the plant waits for it to subscribe to).
 RECORDED_TOPICS = [t for t in layout.MESSAGE_TYPES if t != layout.GOAL]
-#: The plant's own topics: their match with the recorder is its publishers' subscription count.
-OWN_TOPICS = (layout.JOINT_STATES, layout.IMU, layout.CLOCK, layout.DIAGNOSTICS, layout.PLANT_TRUTH)
+#: ... and those it may be told to wait for too (actuated-only sensing: the estimator's and plant/truth).
+RECORDABLE_TOPICS = [t for t in layout.ALL_MESSAGE_TYPES if t != layout.GOAL]
+#: The plant's own topics: their match with the recorder is its publishers' subscription count
+#: (plant/truth's, when recorded, is the recorder's report, as for the other nodes' topics).
+OWN_TOPICS = (layout.JOINT_STATES, layout.IMU, layout.CLOCK, layout.DIAGNOSTICS)
 
 PARAMETERS = (
     ParameterSpec("mode", "lockstep", "lockstep (sim time, steps on each command) or realtime (wall clock)",
@@ -79,8 +82,8 @@ PARAMETERS = (
                   read_only=True),
     ParameterSpec("recorded_topics", RECORDED_TOPICS, "topics the recorder must subscribe to, each with its "
                   "publisher in the graph, before the first sample (/clock: lock-step only)", read_only=True,
-                  check=lambda v: None if set(v) <= set(RECORDED_TOPICS) else
-                  f"unknown topic(s) {sorted(set(v) - set(RECORDED_TOPICS))}; the cell's are {RECORDED_TOPICS}"),
+                  check=lambda v: None if set(v) <= set(RECORDABLE_TOPICS) else
+                  f"unknown topic(s) {sorted(set(v) - set(RECORDABLE_TOPICS))}; the cell's are {RECORDABLE_TOPICS}"),
     ParameterSpec("command_source", "supervisor", "the one node allowed to publish on `command`", read_only=True),
     ParameterSpec("graph_check_period_s", 0.1, "how often the publishers of `command` are checked [s]",
                   minimum=1e-3, maximum=60.0, read_only=True),
@@ -148,10 +151,10 @@ class PlantNode(Node):
         self.origin_ns = 0              # stamp of step 0
         self._matched_since = None
 
-        self.pub_joints = Output(self, JointState, layout.JOINT_STATES, qos.STREAM)
-        self.pub_imu = Output(self, Imu, layout.IMU, qos.STREAM)
+        self.pub_joints = Output(self, JointState, layout.JOINT_STATES, qos.STREAM_PUBLISHER)
+        self.pub_imu = Output(self, Imu, layout.IMU, qos.STREAM_PUBLISHER)
         self.actuated_only = self.params.sensing == "actuated_only"
-        self.pub_truth = Output(self, Float64MultiArray, layout.PLANT_TRUTH, qos.STREAM) \
+        self.pub_truth = Output(self, Float64MultiArray, layout.PLANT_TRUTH, qos.STREAM_PUBLISHER) \
             if self.actuated_only else None
         self.pub_clock = self.create_publisher(Clock, layout.CLOCK, qos.CLOCK) if self.mode == "lockstep" else None
         self.pub_diag = self.create_publisher(DiagnosticArray, layout.DIAGNOSTICS, qos.STREAM)

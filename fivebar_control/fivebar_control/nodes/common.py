@@ -134,7 +134,7 @@ class CandidateNode(SampleJoinNode):
         ) + MODEL_PARAMETERS, on_change=self._parameter_changed)
         self.model = ControlModel(node_model(self, values))
         self.law = self.make_law(self.model, values["kp"], values["kd"])
-        self.pub = Output(self, Float64MultiArray, self.topic, qos.STREAM)
+        self.pub = Output(self, Float64MultiArray, self.topic, qos.STREAM_PUBLISHER)
         self.inputs.subscribe(Float64MultiArray, layout.DESIRED_MOTION, self._on_desired, qos.STREAM)
 
     def _parameter_changed(self, name: str, value) -> None:

@@ -53,8 +53,8 @@ class StateEstimatorNode(Node):
             raise ParameterRefused(f"{self.node_name}: {exc}") from None
         self.join = StampJoin(("state", "imu"))
         self.origin_ns: int | None = None       # stamp of the first sample: the estimator's time origin
-        self.pub_joints = Output(self, JointState, layout.ESTIMATED_JOINT_STATES, qos.STREAM)
-        self.pub_state = Output(self, Float64MultiArray, layout.ESTIMATOR_STATE, qos.STREAM)
+        self.pub_joints = Output(self, JointState, layout.ESTIMATED_JOINT_STATES, qos.STREAM_PUBLISHER)
+        self.pub_state = Output(self, Float64MultiArray, layout.ESTIMATOR_STATE, qos.STREAM_PUBLISHER)
         self.pub_diag = self.create_publisher(DiagnosticArray, layout.DIAGNOSTICS, qos.STREAM)
         self.inputs = InputGuard(self)
         self.inputs.subscribe(JointState, layout.JOINT_STATES, self._on_state, qos.STREAM)

@@ -39,8 +39,8 @@ class SupervisorNode(SampleJoinNode):
             self.join = StampJoin(("state", "ctc"))
         self.no_finite = 0
         self.log = PathLogger(self)
-        self.pub_command = Output(self, Float64MultiArray, layout.COMMAND, qos.STREAM)
-        self.pub_status = Output(self, Float64MultiArray, layout.SUPERVISOR_STATUS, qos.STREAM)
+        self.pub_command = Output(self, Float64MultiArray, layout.COMMAND, qos.STREAM_PUBLISHER)
+        self.pub_status = Output(self, Float64MultiArray, layout.SUPERVISOR_STATUS, qos.STREAM_PUBLISHER)
         self.inputs.subscribe(Float64MultiArray, layout.CTC_COMMAND, lambda m: self._on_candidate("ctc", m),
                               qos.STREAM)
         if not self.ctc_only:

@@ -90,7 +90,7 @@ class TrajectoryGeneratorNode(Node):
         self.last_position = None
         self.refused_goals = 0
         self.last_refusal = ""
-        self.pub_desired = Output(self, Float64MultiArray, layout.DESIRED_MOTION, qos.STREAM)
+        self.pub_desired = Output(self, Float64MultiArray, layout.DESIRED_MOTION, qos.STREAM_PUBLISHER)
         self.pub_path = self.create_publisher(PoseArray, layout.PLANNED_PATH, qos.LATCHED)
         self.log = PathLogger(self)
         self.inputs = InputGuard(self)
