@@ -69,6 +69,8 @@ ESTIMATION_MESSAGE_TYPES = {
     ESTIMATOR_STATE: "std_msgs/msg/Float64MultiArray",
     PLANT_TRUTH: "std_msgs/msg/Float64MultiArray",
 }
+#: Every topic of the cell's interface: what a recorder may record and a bag reader may find.
+ALL_MESSAGE_TYPES = {**MESSAGE_TYPES, **ESTIMATION_MESSAGE_TYPES}
 #: covariance of (x, y, xd, yd) row-major; assembly mode +1 / -1; ambiguous 1 when a stop in the band
 #: leaves the side of the Type 2 locus unknown; signed distance to the locus d = det A / |A22 - A12|.
 ESTIMATOR_FIELDS = ("x_m", "y_m", "vx_mps", "vy_mps",
@@ -88,6 +90,8 @@ def field_index(fields: tuple[str, ...]) -> dict[str, int]:
 
 #: The plant's DiagnosticStatus (watchdog, loop statistics) on `diagnostics`.
 PLANT_STATUS = "fivebar plant"
+#: The state estimator's DiagnosticStatus (tracked mode, ambiguity, its counters) on `diagnostics`.
+ESTIMATOR_STATUS = "fivebar state_estimator"
 #: The DiagnosticStatus in which the recorder reports its matched publishers per topic (key: topic as in
 #: MESSAGE_TYPES, value: count); the plant's first sample waits for it (fivebar_sim.plant_node).
 RECORDER_MATCH_STATUS = "fivebar recorder matches"

@@ -8,6 +8,9 @@
   conditioning.png    1/cond(A) (eq. 1, from the joint states and as the supervisor saw it), the ε
                       line, and sigma
   assembly_mode.png   assembly mode (sign of sin q13, with hysteresis) over time
+  estimation.png      actuated-only bags with the estimate and the truth: the platform position error of
+                      the estimate with its 3-sigma bound, and the tracked assembly mode vs the plant's
+                      (ambiguous stops shaded)
   timing.png          real-time bags only: state -> command latency over time with the deadline line
                       and the missed deadlines marked, the period histogram, and each diagnostics
                       counter on its own axes
@@ -133,6 +136,26 @@ def assembly_mode_figure(record: RunRecord, t: np.ndarray):
     return fig
 
 
+def estimation_figure(info: RunInfo, t: np.ndarray):
+    """Estimate vs truth (info.estimation): |x_hat - x| with 3 sqrt(trace of the pose covariance), and
+    the tracked assembly mode over the plant's."""
+    e = info.estimation
+    fig, axes = _plt().subplots(2, 1, sharex=True, figsize=(8, 5.0))
+    error = np.hypot(*(e.state[:, 2:4] - e.truth_state[:, 2:4]).T)
+    bound = 3.0 * np.sqrt(e.platform_covariance[:, 0, 0] + e.platform_covariance[:, 1, 1])
+    axes[0].semilogy(t, error * 1e6, lw=0.8, label="|x̂ − x| (estimate − truth)")
+    axes[0].semilogy(t, bound * 1e6, lw=0.8, ls="--", label="3 σ (pose covariance)")
+    axes[0].set(ylabel="[µm]", title="Estimation error of the platform position")
+    axes[0].legend(fontsize=8)
+    axes[1].step(t, e.truth_assembly_mode, where="post", lw=1.6, alpha=0.6, label="plant")
+    axes[1].step(t, e.assembly_mode, where="post", lw=0.9, label="estimator (tracked)")
+    if e.ambiguous.any():
+        axes[1].fill_between(t, -1.3, 1.3, where=e.ambiguous, color="red", alpha=0.2, lw=0, label="ambiguous")
+    axes[1].set(xlabel="t [s]", ylim=(-1.3, 1.3), title="Assembly mode")
+    axes[1].legend(fontsize=8)
+    return fig
+
+
 def diagnostic_series(diagnostics) -> dict:
     """'status/key' -> [(log_time_ns, value)] of every numeric diagnostics value."""
     series: dict = {}
@@ -183,12 +206,15 @@ def timing_figure(info: RunInfo):
 
 
 def run_figures(record: RunRecord, info: RunInfo, params: FiveBarParameters) -> dict:
-    """{file name: matplotlib Figure} of every figure for the run (timing.png for real-time bags only)."""
+    """{file name: matplotlib Figure} of every figure for the run (estimation.png for actuated-only bags
+    with the estimate and the truth, timing.png for real-time bags only)."""
     t = record.time_s - (record.time_s[0] if len(record) else 0.0)
     out = {"path.png": path_figure(record, info, params), "torques.png": torques_figure(record, t, params),
            "accel_error.png": acceleration_figure(record, t),
            "conditioning.png": conditioning_figure(record, t, info, params),
            "assembly_mode.png": assembly_mode_figure(record, t)}
+    if info.estimation is not None:
+        out["estimation.png"] = estimation_figure(info, t)
     if is_realtime(info):
         out["timing.png"] = timing_figure(info)
     return out

@@ -3,7 +3,9 @@
 
 :func:`read_bag` scans the MCAP file once, front to back (:mod:`.mcapio`: works on truncated and
 damaged files, excluding what cannot be trusted) and decodes it topic by topic (:mod:`.decode`).
-:func:`read_run` joins the streams into one row per ``joint_states`` sample (:mod:`.join`).
+:func:`read_run` joins the streams into one row per ``joint_states`` sample (:mod:`.join`); in the bag
+of an actuated-only run (joint_states with q11, q21 only) the robot's five joints come from
+``plant/truth`` and the estimator's topics give :attr:`RunInfo.estimation` (:mod:`.estimation`).
 Nothing here imports rclpy.
 """
 from __future__ import annotations
@@ -11,18 +13,22 @@ from __future__ import annotations
 import dataclasses
 import os
 from pathlib import Path
-from typing import Iterable
+from typing import TYPE_CHECKING, Iterable
 
 import numpy as np
 import yaml
 
 from fivebar_msgs_py import layout
+from fivebar_sim.parameters import FiveBarParameters, ParameterError, load_parameters
 
 from ..metrics import RunRecord
 from .decode import TopicData, TopicDecoder
 from .join import Matched, hold, index_by_stamp, stamp_column
 from .mcapio import McapFormatError, McapScanner, ScanReport
 from .writer import CELL_METADATA, WRITER_METADATA
+
+if TYPE_CHECKING:      # the estimator (and the dynamics it imports) only for actuated-only bags
+    from ..estimator import EstimationRecord
 
 #: Topics (relative to the cell's namespace) without which no RunRecord can be built.
 REQUIRED_TOPICS = (layout.JOINT_STATES, layout.IMU, layout.COMMAND, layout.DESIRED_MOTION)
@@ -151,9 +157,12 @@ def _check_ros(bag: BagContents) -> None:
 
 
 def find_namespace(topics: Iterable[str]) -> str:
-    """The cell namespace ('' for '/joint_states', '/cell1' for '/cell1/joint_states')."""
-    found = sorted(t[:-len(layout.JOINT_STATES) - 1] for t in topics
-                   if t == "/" + layout.JOINT_STATES or t.endswith("/" + layout.JOINT_STATES))
+    """The cell namespace ('' for '/joint_states', '/cell1' for '/cell1/joint_states'; the estimator's
+    '/cell1/estimator/joint_states' is the same cell's)."""
+    found = {t[:-len(layout.JOINT_STATES) - 1] for t in topics
+             if t == "/" + layout.JOINT_STATES or t.endswith("/" + layout.JOINT_STATES)}
+    estimator = layout.ESTIMATED_JOINT_STATES[:-len(layout.JOINT_STATES) - 1]
+    found = sorted(ns for ns in found if not (ns.endswith("/" + estimator) and ns[:-len(estimator) - 1] in found))
     if not found:
         return ""
     if len(found) > 1:
@@ -214,6 +223,11 @@ class RunInfo:
     duplicates: int                      # repeated joint_states stamps
     unstamped_commands: int
     arrays: RunArrays
+    #: where the RunRecord's five joints come from: joint_states (the encoders), or for an actuated-only
+    #: run plant/truth (the robot, as headless) or, without it, estimator/joint_states (the estimate)
+    joint_source: str = layout.JOINT_STATES
+    #: an actuated-only run's estimate beside the truth (None: no estimator/state or no plant/truth)
+    estimation: EstimationRecord | None = None
 
     complete = property(lambda self: self.report.complete)
     truncated = property(lambda self: self.report.truncated)
@@ -249,34 +263,62 @@ def _yaml_or_none(text):
     return data if isinstance(data, dict) else None
 
 
+def run_scenario(info: RunInfo):
+    """The bag's scenario (fivebar_control.scenario.Scenario) or None; BagError if it does not load."""
+    if not info.scenario:
+        return None
+    from ..scenario import ScenarioError, scenario_from_mapping
+    try:
+        return scenario_from_mapping(info.scenario, name=info.scenario_name or "scenario")
+    except (ScenarioError, ParameterError) as exc:
+        raise BagError(f"{info.path}: the scenario in the bag's metadata does not load: {exc}") from None
+
+
+def run_parameters(info: RunInfo) -> tuple[FiveBarParameters, str]:
+    """Plant parameters from the bag's metadata (parameters, else the scenario), else nominal."""
+    if info.parameters:
+        try:
+            return FiveBarParameters.from_mapping(info.parameters), "bag metadata (parameters)"
+        except ParameterError as exc:
+            raise BagError(f"{info.path}: the parameters in the bag's metadata do not load: {exc}") from None
+    scenario = run_scenario(info)
+    if scenario is not None:
+        return scenario.plant_params, "bag metadata (scenario)"
+    return load_parameters(), "nominal (not in the bag)"
+
+
 def _run_topics(bag: BagContents, ns: str) -> dict:
     """{layout name: TopicData or None}; BagError if a required topic is missing or mistyped."""
-    topic = {rel: bag.topics.get(_full(ns, rel)) for rel in layout.MESSAGE_TYPES}
+    topic = {rel: bag.topics.get(_full(ns, rel)) for rel in layout.ALL_MESSAGE_TYPES}
     missing = [rel for rel in REQUIRED_TOPICS if topic[rel] is None or topic[rel].count == 0]
     if missing:
         present = ", ".join(f"{t} ({d.count})" for t, d in sorted(bag.topics.items()))
         raise BagError(f"{bag.path}: missing required topic(s) "
                        f"{', '.join(_full(ns, r) for r in missing)} (the bag has: {present or 'nothing'})")
     for rel, d in topic.items():
-        if d is not None and d.count and d.type != layout.MESSAGE_TYPES[rel]:
-            raise BagError(f"{bag.path}: {d.topic} has type {d.type}, the cell's is {layout.MESSAGE_TYPES[rel]}")
+        if d is not None and d.count and d.type != layout.ALL_MESSAGE_TYPES[rel]:
+            raise BagError(f"{bag.path}: {d.topic} has type {d.type}, the cell's is {layout.ALL_MESSAGE_TYPES[rel]}")
     return topic
 
 
-def _joint_rows(bag: BagContents, js: TopicData) -> tuple[np.ndarray, list[int], int]:
-    """(row indices in stamp order, the first of each stamp; joint permutation; duplicates)."""
+def _joint_rows(bag: BagContents, js: TopicData) -> tuple[np.ndarray, list[int], int, bool]:
+    """(row indices in stamp order, the first of each stamp; joint permutation; duplicates; whether the
+    joints are the actuated ones only)."""
     if "stamp_ns" not in js.fields or js.fields["stamp_ns"].size == 0:
         raise BagError(f"{bag.path}: no joint_states message has the cell's layout ({js.rejected} rejected)")
     names = tuple(js.info.get("names", ()))
-    if sorted(names) != sorted(layout.JOINT_NAMES):
-        raise BagError(f"{bag.path}: joint_states joints {list(names)} are not the cell's {list(layout.JOINT_NAMES)}")
+    actuated = sorted(names) == sorted(layout.ACTUATED_JOINT_NAMES)
+    if sorted(names) != sorted(layout.JOINT_NAMES) and not actuated:
+        raise BagError(f"{bag.path}: joint_states joints {list(names)} are not the cell's {list(layout.JOINT_NAMES)} "
+                       f"(nor the actuated-only {list(layout.ACTUATED_JOINT_NAMES)})")
+    reference = layout.ACTUATED_JOINT_NAMES if actuated else layout.JOINT_NAMES
     stamps = js.fields["stamp_ns"]
     order = np.argsort(stamps, kind="stable")
     s = stamps[order]
     first = np.ones(s.shape[0], dtype=bool)
     first[1:] = s[1:] != s[:-1]
     rows = order[first]
-    return rows, [names.index(n) for n in layout.JOINT_NAMES], int(stamps.shape[0] - rows.shape[0])
+    return rows, [names.index(n) for n in reference], int(stamps.shape[0] - rows.shape[0]), actuated
 
 
 def _answers(command: TopicData | None) -> tuple[np.ndarray, np.ndarray]:
@@ -313,14 +355,15 @@ def read_run(path: str | os.PathLike, namespace: str | None = None) -> tuple[Run
     counted in ``missing``; before the first: NaN, zero torque for the command), sigma from
     ``supervisor/status`` with ``state_stamp_ns`` == the stamp (0 if absent). ``time_s`` is
     ``stamp_ns / 1e9``; ``applied_torque`` is ``effort[:2]``. Messages of damaged chunks are never used
-    (:attr:`RunInfo.damage` lists them).
+    (:attr:`RunInfo.damage` lists them). joint_states of the actuated joints only: the five joints from
+    ``plant/truth`` and :attr:`RunInfo.estimation` from the estimator's topics (:mod:`.estimation`).
     """
     bag = read_bag(path)
     _check_ros(bag)
     ns = find_namespace(bag.topics) if namespace is None else namespace.rstrip("/")
     topic = _run_topics(bag, ns)
     js = topic[layout.JOINT_STATES]
-    rows, perm, duplicates = _joint_rows(bag, js)
+    rows, perm, duplicates, actuated = _joint_rows(bag, js)
     stamps = js.fields["stamp_ns"][rows]
     n = stamps.shape[0]
     joints = {f: np.ascontiguousarray(js.fields[f][rows][:, perm]) for f in ("position", "velocity", "effort")}
@@ -335,13 +378,6 @@ def read_run(path: str | os.PathLike, namespace: str | None = None) -> tuple[Run
     desired = Matched(topic[layout.DESIRED_MOTION], layout.DESIRED_FIELDS, "stamp_ns", keys)
     status = Matched(topic[layout.SUPERVISOR_STATUS], layout.SUPERVISOR_FIELDS, "state_stamp_ns", keys)
     des = desired.held(DESIRED, np.nan)
-    record = RunRecord(
-        time_s=stamps / 1e9, joint_position=joints["position"], joint_velocity=joints["velocity"],
-        applied_torque=np.ascontiguousarray(joints["effort"][:, :len(TORQUE)]),   # the actuated joints come first
-        command=np.ascontiguousarray(command.held(TORQUE, 0.0)), imu_acceleration=np.ascontiguousarray(acc),
-        desired_position=np.ascontiguousarray(des[:, 0:2]), desired_velocity=np.ascontiguousarray(des[:, 2:4]),
-        desired_acceleration=np.ascontiguousarray(des[:, 4:6]),
-        sigma=np.ascontiguousarray(status.values(("sigma",), 0.0)[:, 0]))
 
     clock = topic[layout.CLOCK]
     answers_log, answers_stamp = _answers(topic[layout.COMMAND])
@@ -356,7 +392,21 @@ def read_run(path: str | os.PathLike, namespace: str | None = None) -> tuple[Run
         answers_log_time_ns=answers_log, answers_state_stamp_ns=answers_stamp)
     missing = {layout.IMU: int(n - np.count_nonzero(ok)), layout.COMMAND: command.missing,
                layout.DESIRED_MOTION: desired.missing, layout.SUPERVISOR_STATUS: status.missing}
-    return record, _run_info(bag, ns, topic, arrays, missing, duplicates, command.unstamped)
+    info = _run_info(bag, ns, topic, arrays, missing, duplicates, command.unstamped)
+    if actuated:
+        from .estimation import actuated_run     # the estimator's code (and the dynamics) for these bags only
+        run = actuated_run(topic, stamps, run_parameters(info)[0], info.diagnostics)
+        joints["position"], joints["velocity"] = run.joint_position, run.joint_velocity
+        info.joint_source, info.estimation = run.joint_source, run.estimation
+        info.missing.update(run.missing)
+    record = RunRecord(
+        time_s=stamps / 1e9, joint_position=joints["position"], joint_velocity=joints["velocity"],
+        applied_torque=np.ascontiguousarray(joints["effort"][:, :len(TORQUE)]),   # the actuated joints come first
+        command=np.ascontiguousarray(command.held(TORQUE, 0.0)), imu_acceleration=np.ascontiguousarray(acc),
+        desired_position=np.ascontiguousarray(des[:, 0:2]), desired_velocity=np.ascontiguousarray(des[:, 2:4]),
+        desired_acceleration=np.ascontiguousarray(des[:, 4:6]),
+        sigma=np.ascontiguousarray(status.values(("sigma",), 0.0)[:, 0]))
+    return record, info
 
 
 def _run_info(bag: BagContents, ns: str, topic: dict, arrays: RunArrays, missing: dict, duplicates: int,

@@ -6,8 +6,8 @@
   possible; with ``gate_topic`` (a Float64MultiArray with the state stamp, e.g. the ``command`` of a
   controller under test) the next instant waits until a message on it answers the current stamp.
 
-Only topics and types of the cell's interface (fivebar_msgs_py.layout.MESSAGE_TYPES, in any
-namespace) are replayed: a bag with others is refused unless ``topics`` picks known ones. Publishers
+Only topics and types of the cell's interface (fivebar_msgs_py.layout.ALL_MESSAGE_TYPES: with an
+actuated-only run's estimator topics and plant/truth, in any namespace) are replayed: a bag with others is refused unless ``topics`` picks known ones. Publishers
 use the cell's QoS (latched plan, stream depth 100). Messages of damaged chunks are never replayed;
 the result's ``damage`` lists what was skipped.
 """
@@ -65,13 +65,13 @@ def plan_topics(path: str, topics: Sequence[str] | None = None) -> tuple[dict, s
         rel = _relative(topic, ns)
         if topics is not None and not any(topic == t or rel == t or topic == "/" + t.lstrip("/") for t in topics):
             continue
-        if enc != "cdr" or rel not in layout.MESSAGE_TYPES or layout.MESSAGE_TYPES[rel] != type_name:
+        if enc != "cdr" or layout.ALL_MESSAGE_TYPES.get(rel) != type_name:
             unknown.append(f"{topic} ({type_name or 'no schema'}, {enc})")
             continue
         chosen[topic] = (rel, type_name)
     if unknown:
         raise BagError(f"{path}: cannot replay topic(s) the cell does not know: {', '.join(unknown)} "
-                       f"(the cell's: {', '.join(layout.MESSAGE_TYPES)}); pick known ones with --topics")
+                       f"(the cell's: {', '.join(layout.ALL_MESSAGE_TYPES)}); pick known ones with --topics")
     if topics is not None:
         missing = [t for t in topics if not any(t in (top, rel) or top == "/" + t.lstrip("/")
                                                 for top, (rel, _) in chosen.items())]

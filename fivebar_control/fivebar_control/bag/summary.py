@@ -1,7 +1,8 @@
 """The run a bag describes: its scenario and parameters, the live summary's dict, loop statistics.
 
 :func:`run_summary` gives ``{"scenario", "mode", **metrics.summarize(...)}`` - the keys of the live
-`fivebar cell` summary - then ``loop``: the plant's own loop figures as its last diagnostics report
+`fivebar cell` summary, with an actuated-only run's estimation keys (:func:`estimation_keys`, those of
+`fivebar sim`) - then ``loop``: the plant's own loop figures as its last diagnostics report
 gives them (every key, values parsed back to numbers and flags), and for a real-time bag
 ``loop_recorded``: the loop statistics computed from the bag's messages (:func:`loop_statistics`).
 """
@@ -14,37 +15,13 @@ import numpy as np
 
 from fivebar_msgs_py.layout import PLANT_STATUS
 from fivebar_sim.loop import loop_summary
-from fivebar_sim.parameters import FiveBarParameters, ParameterError, load_parameters
+from fivebar_sim.parameters import FiveBarParameters
 
 from ..metrics import RunRecord, summarize
-from .reader import BagError, RunInfo
+from .reader import BagError, RunInfo, run_parameters, run_scenario
 
 #: Period of the cell when the bag does not say [s].
 DEFAULT_PERIOD_S = 1e-3
-
-
-def run_scenario(info: RunInfo):
-    """The bag's scenario (fivebar_control.scenario.Scenario) or None; BagError if it does not load."""
-    if not info.scenario:
-        return None
-    from ..scenario import ScenarioError, scenario_from_mapping
-    try:
-        return scenario_from_mapping(info.scenario, name=info.scenario_name or "scenario")
-    except (ScenarioError, ParameterError) as exc:
-        raise BagError(f"{info.path}: the scenario in the bag's metadata does not load: {exc}") from None
-
-
-def run_parameters(info: RunInfo) -> tuple[FiveBarParameters, str]:
-    """Plant parameters from the bag's metadata (parameters, else the scenario), else nominal."""
-    if info.parameters:
-        try:
-            return FiveBarParameters.from_mapping(info.parameters), "bag metadata (parameters)"
-        except ParameterError as exc:
-            raise BagError(f"{info.path}: the parameters in the bag's metadata do not load: {exc}") from None
-    scenario = run_scenario(info)
-    if scenario is not None:
-        return scenario.plant_params, "bag metadata (scenario)"
-    return load_parameters(), "nominal (not in the bag)"
 
 
 def planned_crossings(info: RunInfo, params: FiveBarParameters) -> tuple[int | None, str]:
@@ -165,16 +142,26 @@ def flat_items(summary: dict, prefix: str = ""):
             yield f"{prefix}{key}", value
 
 
+def estimation_keys(info: RunInfo, model: FiveBarParameters) -> dict:
+    """An actuated-only run's estimation summary (estimator.estimation_summary: the keys `fivebar sim` adds;
+    ``model``: the controller's, as there), {} for a bag without the estimate and the truth."""
+    if info.estimation is None:
+        return {}
+    from ..estimator import estimation_summary
+    return estimation_summary(info.estimation, model)
+
+
 def run_summary(record: RunRecord, info: RunInfo, params: FiveBarParameters | None = None) -> dict:
-    """The live (`fivebar cell`) summary's dict for a bag: {"scenario", "mode", **summarize(...)},
-    then the loop statistics for a real-time bag."""
+    """The live (`fivebar cell`) summary's dict for a bag: {"scenario", "mode", **summarize(...)}, the
+    estimation keys of an actuated-only run, then the loop statistics for a real-time bag."""
     if params is None:
         params, _ = run_parameters(info)
     crossings, _ = planned_crossings(info, params)
     name = info.scenario_name or Path(info.path or "bag").stem
-    out = {"scenario": name, "mode": info.mode or "unknown",
-           **summarize(record, params, crossings if crossings is not None else 0, info.controller or "unknown")}
     scenario = run_scenario(info)
+    out = {"scenario": name, "mode": info.mode or "unknown",
+           **summarize(record, params, crossings if crossings is not None else 0, info.controller or "unknown"),
+           **estimation_keys(info, scenario.model_params if scenario is not None else params)}
     if scenario is not None:
         out.update(scenario.summary_notes())
     loop = plant_loop(info)

@@ -4,8 +4,10 @@ rosbag2 profile (see :mod:`fivebar_control.bag.writer`).
 Parameters (read-only unless said otherwise):
   path            output .mcap file ('' = fivebar_<UTC date>_<time>.mcap in the working directory;
                   an existing directory gets that name inside it; an existing file is refused)
-  topics          topics to record, names of fivebar_msgs_py.layout.MESSAGE_TYPES (default: all);
-                  relative names resolve in the node's namespace
+  topics          topics to record, names of fivebar_msgs_py.layout.ALL_MESSAGE_TYPES (default: those of
+                  MESSAGE_TYPES; `fivebar cell` adds ESTIMATION_MESSAGE_TYPES - estimator/joint_states,
+                  estimator/state, plant/truth - for actuated-only sensing); relative names resolve in
+                  the node's namespace
   flush_period_s  the chunk in progress is written at least this often [s] (changeable at run time):
                   a SIGKILLed recorder loses at most about this much
   compression     zstd | lz4 | none
@@ -54,7 +56,9 @@ ARRAY_STAMP_INDEX = {layout.COMMAND: layout.COMMAND_FIELDS.index("state_stamp_ns
                      layout.CTC_COMMAND: layout.COMMAND_FIELDS.index("state_stamp_ns"),
                      layout.VC_COMMAND: layout.COMMAND_FIELDS.index("state_stamp_ns"),
                      layout.DESIRED_MOTION: layout.DESIRED_FIELDS.index("stamp_ns"),
-                     layout.SUPERVISOR_STATUS: layout.SUPERVISOR_FIELDS.index("state_stamp_ns")}
+                     layout.SUPERVISOR_STATUS: layout.SUPERVISOR_FIELDS.index("state_stamp_ns"),
+                     layout.ESTIMATOR_STATE: layout.ESTIMATOR_FIELDS.index("state_stamp_ns"),
+                     layout.PLANT_TRUTH: layout.TRUTH_FIELDS.index("stamp_ns")}
 
 
 #: The recorder's report of its matched publishers (DiagnosticStatus name, and how often) [s].
@@ -66,9 +70,9 @@ MCAP_TIME_LIMIT_NS = 1 << 63
 
 
 def _check_topics(value) -> str | None:
-    unknown = [t for t in value if t not in layout.MESSAGE_TYPES]
+    unknown = [t for t in value if t not in layout.ALL_MESSAGE_TYPES]
     if unknown:
-        return f"unknown topic(s) {unknown}; the cell's are {list(layout.MESSAGE_TYPES)}"
+        return f"unknown topic(s) {unknown}; the cell's are {list(layout.ALL_MESSAGE_TYPES)}"
     if len(set(value)) != len(value):
         return "a topic is listed twice"
     return None
@@ -133,7 +137,7 @@ class Recorder(Node):
         self._sim_now = 0
         self._subs = []
         for rel in values["topics"]:
-            type_name = layout.MESSAGE_TYPES[rel]
+            type_name = layout.ALL_MESSAGE_TYPES[rel]
             profile = qos.RECORDER_LATCHED if rel == layout.PLANNED_PATH else qos.RECORDER
             state: dict = {}
             sub = self.create_subscription(message_class(type_name), rel, self._callback(rel, type_name, state),
