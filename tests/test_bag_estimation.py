@@ -113,6 +113,8 @@ def test_without_the_truth_the_joints_are_the_estimate_and_no_estimation_keys(ru
     summary = run_summary(got, info)
     assert not any(k.startswith(("estimat", "nees", "ambiguous")) for k in summary)
     assert summary["crossings_done"] == live["crossings_done"]
+    assert cli.main(["analyze", str(path), "--out", str(tmp_path / "analysis")]) == 0
+    assert "from `estimator/joint_states` (the estimate" in (tmp_path / "analysis" / "report.md").read_text()
 
 
 def test_analyze_info_and_replay_open_an_actuated_only_bag(run, tmp_path, capsys):
@@ -121,6 +123,7 @@ def test_analyze_info_and_replay_open_an_actuated_only_bag(run, tmp_path, capsys
     assert cli.main(["analyze", str(path), "--out", str(out), "--json"]) == 0
     assert json.loads((out / "summary.json").read_text()) == live
     assert (out / "estimation.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "from `plant/truth` (the robot's" in (out / "report.md").read_text()
     capsys.readouterr()
     assert cli.main(["bag", "info", str(path)]) == 0
     text = capsys.readouterr().out

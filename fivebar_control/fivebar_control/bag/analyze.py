@@ -12,6 +12,8 @@ import sys
 from pathlib import Path
 from typing import Sequence
 
+from fivebar_msgs_py import layout
+
 from ..view.page import decimation_note, write_page
 from .figures import _plt, _save, figures
 from .reader import BagError, RunInfo, read_run
@@ -45,6 +47,10 @@ def write_report(out: Path, bag: str, summary: dict, info: RunInfo, files: Seque
     lines.append(f"Scenario **{summary.get('scenario')}**, controller **{summary.get('controller')}**, "
                  f"mode **{info.mode or 'unknown'}** (log times: {info.log_time} clock); parameters from "
                  f"{params_source}; planned crossings from {crossings_source}.")
+    if info.joint_source != layout.JOINT_STATES:
+        lines.append(f"Actuated-only sensing: the joints of this report are from `{info.joint_source}`"
+                     + (" (the robot's, as headless)." if info.joint_source == layout.PLANT_TRUTH else
+                        " (the estimate: the bag has no plant/truth)."))
     lines.append("")
     for w in warnings(info):
         lines += [f"> **Bag {w.split(':', 1)[0]}**:{w.split(':', 1)[1]}", ""]
