@@ -135,3 +135,16 @@ def test_analyze_info_and_replay_open_an_actuated_only_bag(run, tmp_path, capsys
 def test_the_estimators_joint_states_are_not_a_second_cell():
     assert find_namespace(["/joint_states", "/estimator/joint_states"]) == ""
     assert find_namespace(["/cell1/joint_states", "/cell1/estimator/joint_states", "/cell1/imu"]) == "/cell1"
+
+
+def test_analyze_of_an_actuated_only_bag_never_imports_rclpy(run, tmp_path):
+    """The estimation code the reader loads for such bags (the estimator, the dynamics) is ROS-free too."""
+    import subprocess
+    import sys
+    *_, path = run
+    code = ("import json, sys; from fivebar_control.bag import cli; code = cli.main(['analyze', sys.argv[1], '--out', "
+            "sys.argv[2]]); print(json.dumps([code, sorted(m for m in sys.modules if m.split('.')[0] == 'rclpy')]))")
+    got = subprocess.run([sys.executable, "-c", code, str(path), str(tmp_path / "a")], capture_output=True, text=True,
+                         timeout=240)
+    assert got.returncode == 0, got.stderr
+    assert json.loads(got.stdout.strip().splitlines()[-1]) == [0, []], got.stderr
