@@ -27,26 +27,31 @@ SHORT = {"name": "short_actuated", "waypoints": [[0.0, 0.15], [0.0, 0.04], [-0.0
 PLAIN = [t for t in layout.MESSAGE_TYPES if t != layout.JOINT_STATES]
 
 
-def write_actuated_bag(path, scenario, record, estimation, *, truth=True, failures=0, ambiguous=None):
+def write_actuated_bag(path, scenario, record, estimation, *, truth=True, failures=0, ambiguous=None,
+                       wall_clock=False):
     """The run as an actuated-only cell records it: joint_states (q11, q21 of the truth, effort = applied
     torque), estimator/joint_states and estimator/state from the estimation record, plant/truth, and one
-    estimator diagnostics report with ``failures`` check failures; ``ambiguous``: the flag per row."""
-    w = write_record_bag(path, record, scenario, topics=PLAIN, finish=False)
+    estimator diagnostics report with ``failures`` check failures; ``ambiguous``: the flag per row;
+    ``wall_clock``: stamps from 1.7e18 ns (a real-time bag; the estimator's JointState then carries the
+    stamp as the decoders give it, layout.array_stamp)."""
+    offset = 1_700_000_000_000_000_123 if wall_clock else 0
+    w = write_record_bag(path, record, scenario, topics=PLAIN, finish=False, stamp_offset_ns=offset,
+                         mode="realtime" if wall_clock else "lockstep")
     topics = [layout.JOINT_STATES, layout.ESTIMATED_JOINT_STATES, layout.ESTIMATOR_STATE, layout.DIAGNOSTICS] \
         + ([layout.PLANT_TRUTH] if truth else [])
     for rel in topics:
         w.add_topic("/" + rel, layout.ALL_MESSAGE_TYPES[rel])
     dyn = RedundantKKTFiveBar(scenario.model_params)
     flags = estimation.ambiguous if ambiguous is None else ambiguous
-    stamps = np.round(record.time_s * 1e9).astype(np.int64)
+    stamps = np.round(record.time_s * 1e9).astype(np.int64) + offset
     for k, s in enumerate(stamps.tolist()):
         log = 1_700_000_000_000_000_000 + s
         tq = record.joint_position[k][:2], record.joint_velocity[k][:2]
         w.write("/joint_states", wire.encode_actuated_joint_state(s, *tq, record.applied_torque[k]), log, s)
         X = estimation.state[k]
         pos, vel, *_ = dyn.joints(tuple(X.tolist()), (0.0,) * 4)       # as the estimator node publishes them
-        w.write("/" + layout.ESTIMATED_JOINT_STATES, wire.encode_joint_state(s, pos, vel, record.applied_torque[k]),
-                log + 1, s)
+        w.write("/" + layout.ESTIMATED_JOINT_STATES, wire.encode_joint_state(layout.array_stamp(s), pos, vel,
+                                                                             record.applied_torque[k]), log + 1, s)
         w.write("/" + layout.ESTIMATOR_STATE, wire.encode_array(
             (X[2], X[3], X[6], X[7], *estimation.platform_covariance[k].reshape(16), estimation.assembly_mode[k],
              float(flags[k]), 0.0, 0.0, s), layout.ESTIMATOR_FIELDS), log + 2, s)
@@ -89,6 +94,16 @@ def test_the_bag_gives_the_headless_summary_with_its_estimation_keys(run):
     assert estimation_summary(info.estimation, scenario.model_params) == estimation_summary(estimation,
                                                                                           scenario.model_params)
     assert run_summary(got, info) == live
+
+
+def test_a_real_time_bag_matches_the_estimate_by_its_rounded_stamp(run, tmp_path):
+    scenario, record, estimation, _, _ = run
+    path = tmp_path / "wall.mcap"
+    write_actuated_bag(path, scenario, record, estimation, wall_clock=True)
+    got, info = read_run(path)
+    assert info.mode == "realtime" and not any(info.missing.values()), info.missing
+    assert estimation_summary(info.estimation, scenario.model_params) == estimation_summary(estimation,
+                                                                                          scenario.model_params)
 
 
 def test_ambiguous_stops_are_counted_once_each_and_failures_come_from_the_report(run, tmp_path):

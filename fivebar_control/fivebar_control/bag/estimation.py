@@ -57,12 +57,14 @@ def truth_joints(params: FiveBarParameters, truth: np.ndarray) -> tuple[np.ndarr
 
 
 def _joint_states(data, stamps: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
-    """(position, velocity (n, 5), rows without a message) of a five-joint JointState topic at ``stamps``."""
+    """(position, velocity (n, 5), rows without a message) of the estimator's JointState at ``stamps``:
+    matched as float64, since the estimator stamps its output with the sample's stamp as the decoders
+    give it (layout.array_stamp: a wall-clock stamp rounded to 256 ns)."""
     if data is None or "stamp_ns" not in data.fields or data.fields["stamp_ns"].size == 0 \
             or data.fields["position"].shape[1] != len(layout.JOINT_NAMES):
         nan = np.full((stamps.shape[0], len(layout.JOINT_NAMES)), np.nan)
         return nan, nan.copy(), int(stamps.shape[0])
-    idx, ok = index_by_stamp(data.fields["stamp_ns"], stamps)
+    idx, ok = index_by_stamp(data.fields["stamp_ns"].astype(np.float64), stamps.astype(np.float64))
     return (hold(data.fields["position"][idx], ok, np.nan), hold(data.fields["velocity"][idx], ok, np.nan),
             int(stamps.shape[0] - np.count_nonzero(ok)))
 
