@@ -78,20 +78,25 @@ def harness(args) -> None:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         spec = str(scenario_file(Path(tmp), args.seconds))
-        for where, processes in LAYOUTS:
-            for d in args.pipeline_periods:
-                for load in (0, args.load_processes):
-                    runs = {"raw": [], "cell": []}
-                    for n in range(args.repeats):
-                        for kind in ("raw", "cell"):
-                            length = args.seconds + (25.0 if processes else 10.0)
-                            with background_load(load, length) if load else contextlib.nullcontext():
-                                runs[kind].append(one_row(kind, processes, d, args, spec, Path(tmp), n))
-                    rows.append((where, d, f"load {load}" if load else "quiet", runs))
-                    print_row(*rows[-1], flush=True)
+        wanted = [(where, processes, d) for where, processes in LAYOUTS for d in args.pipeline_periods]
+        if args.rows:
+            keys = {"one": False, "processes": True}
+            picked = {(keys[r.split(":")[0]], int(r.split(":")[1])) for r in args.rows}
+            wanted = [(w, p, d) for w, p in LAYOUTS for d in sorted({d for q, d in picked if q == p})
+                      if (p, d) in picked]
+        for where, processes, d in wanted:
+            for load in (0, args.load_processes):
+                runs = {"raw": [], "cell": []}
+                for n in range(args.repeats):
+                    for kind in ("raw", "cell"):
+                        length = args.seconds + (25.0 if processes else 10.0)
+                        with background_load(load, length) if load else contextlib.nullcontext():
+                            runs[kind].append(one_row(kind, processes, d, args, spec, Path(tmp), n))
+                rows.append((where, d, f"load {load}" if load else "quiet", runs))
+                print_row(*rows[-1], flush=True)
     print()
     print(f"repeats {args.repeats}, {args.seconds:g} s each, SCHED_FIFO {args.rt_priority}, "
-          f"RMW_FASTRTPS_PUBLICATION_MODE={os.environ.get('RMW_FASTRTPS_PUBLICATION_MODE', '(default)')}; "
+          f"RMW_FASTRTPS_PUBLICATION_MODE={os.environ.get('RMW_FASTRTPS_PUBLICATION_MODE', '(each chain its default)')}; "
           "min/median/max")
     print(HEADER)
     for row in rows:
@@ -139,8 +144,12 @@ class CallbackClock:
     @contextlib.contextmanager
     def active(self):
         from rclpy.node import Node
-        sub, timer = Node.create_subscription, Node.create_timer
+        from fivebar_msgs_py.intra_process import IntraProcessBus
+        sub, timer, bus_sub = Node.create_subscription, Node.create_timer, IntraProcessBus.subscribe
         clock = self
+
+        def subscribe(bus, topic_name, node_name, callback):
+            return bus_sub(bus, topic_name, node_name, clock.wrap((node_name, f"{topic_name} (bus)"), callback))
 
         def create_subscription(node, msg_type, topic, callback, *a, **k):
             return sub(node, msg_type, topic, clock.wrap((node.get_name(), topic), callback), *a, **k)
@@ -148,10 +157,12 @@ class CallbackClock:
         def create_timer(node, period, callback, *a, **k):
             return timer(node, period, clock.wrap((node.get_name(), f"timer {period * 1e3:g} ms"), callback), *a, **k)
         Node.create_subscription, Node.create_timer = create_subscription, create_timer
+        IntraProcessBus.subscribe = subscribe
         try:
             yield self
         finally:
             Node.create_subscription, Node.create_timer = sub, timer
+            IntraProcessBus.subscribe = bus_sub
 
 
 def breakdown(args) -> None:
@@ -184,10 +195,15 @@ def main() -> int:
     ap.add_argument("--pipeline-periods", type=int, nargs="+", default=[1, 2], help="pipeline depths d to run")
     ap.add_argument("--rt-priority", type=int, default=40, help="SCHED_FIFO priority of both chains (0: normal)")
     ap.add_argument("--load-processes", type=int, default=2, help="busy loops of the background load")
-    ap.add_argument("--publication-mode", default="SYNCHRONOUS", help="RMW_FASTRTPS_PUBLICATION_MODE")
+    ap.add_argument("--publication-mode", default=None,
+                    help="RMW_FASTRTPS_PUBLICATION_MODE for both chains (default: each its own; the cell's one "
+                         "process: fivebar_control.cell.REALTIME_PUBLICATION_MODE)")
+    ap.add_argument("--rows", nargs="+", default=None, metavar="LAYOUT:D",
+                    help="only these rows, e.g. one:1 processes:2 (default: every layout and --pipeline-periods)")
     ap.add_argument("--breakdown-only", action="store_true", help="only the per-node period breakdown")
     args = ap.parse_args()
-    os.environ["RMW_FASTRTPS_PUBLICATION_MODE"] = args.publication_mode
+    if args.publication_mode:
+        os.environ["RMW_FASTRTPS_PUBLICATION_MODE"] = args.publication_mode
     if not args.breakdown_only:
         harness(args)
     breakdown(args)

@@ -131,3 +131,41 @@ def test_faults_lockstep_killed_controller_is_restarted_and_the_run_succeeds(tmp
     run, _ = run_with_fault(tmp_path, "lockstep", 0.6, lambda: node_process("vc_controller").send_signal(signal.SIGKILL))
     assert run.summary["supervision"]["restarts"] == {"vc_controller": 1}
     assert run.summary["crossings_done"] == run.summary["crossings_planned"] and run.summary["success"]
+
+
+def test_faults_realtime_one_process_stalled_whole_cell_zeroes_the_torque_and_recovers(tmp_path):
+    """One process (intra-process bus): the whole cell process stops for 200 ms (a host hiccup, a swap
+    storm). On SIGCONT the plant finds 200 elapsed periods: the watchdog holds the last command for its
+    bound, then zero torque; the chain answers again, the watchdog clears, the trajectory generator
+    re-plans from the measured pose, and the run ends without saturating."""
+    import os
+    import subprocess
+
+    bag = tmp_path / "stall.mcap"
+
+    def stall_when_stepping():
+        t_end = time.monotonic() + 60.0
+        while not (bag.exists() and bag.stat().st_size > 20_000) and time.monotonic() < t_end:
+            time.sleep(0.05)        # the recorder (a child process) has written its first chunk
+        out["fault_ns"] = time.time_ns()
+        # another process stops and continues this one (the cell's executor, its bus and every node)
+        subprocess.run(["sh", "-c", f"kill -STOP {os.getpid()}; sleep 0.2; kill -CONT {os.getpid()}"], check=True)
+    out = {}
+    stopper = threading.Thread(target=stall_when_stepping, daemon=True)
+    stopper.start()
+    run = run_cell(str(scenario(tmp_path, 4.0)), "realtime", bag=bag, timeout_s=120.0)
+    stopper.join(timeout=10.0)
+    assert "fault_ns" in out, "the stall was never sent"
+    loop = run.summary["loop"]
+    assert loop["watchdog_faults"] >= 1 and loop["watchdog_recoveries"] >= 1, loop
+    record, _ = read_run(run.bag_path)
+    samples = stamps(run.bag_path, layout.JOINT_STATES)
+    runs = [(a, b) for a, b in zero_torque_runs(record.applied_torque) if samples[b] >= out["fault_ns"]]
+    assert runs, "the watchdog never zeroed the torque after the stall"
+    last = runs[-1][1]
+    assert last < len(record) - 10 and np.any(record.applied_torque[last + 1:] != 0.0), "no command after the stall"
+    limit = np.array(load_scenario(str(tmp_path / "faults.yaml")).plant_params.torque_limit_Nm)
+    print(f"largest command after the stall {np.abs(record.command[last + 1:]).max(axis=0)} N m (limit {limit})")
+    assert np.all(np.abs(record.command[last + 1:]) < limit), "the catch-up saturated"
+    assert run.summary["saturated_periods"] == 0
+    assert run.summary["crossings_done"] == run.summary["crossings_planned"]

@@ -13,7 +13,9 @@ latched on planned_path. A geometry_msgs/PointStamped on `goal` adds a quintic s
 working mode's workspace, on the Type 2 locus or in the VC band of the supervisor's `epsilon`) is
 refused with a logged reason and the running motion is not disturbed. While the plant's `diagnostics`
 report a watchdog fault the desired motion holds the measured pose; when it clears, the rest of the plan
-is re-planned from the measured pose (fivebar_control.replan.Recovery).
+is re-planned from the measured pose (fivebar_control.replan.Recovery), and a finite run is extended by
+the time lost: the plant `plant_node` gets `stop_time_s` + the re-plan's delay (a parameter call; at most
+twice the planned stop time), so the run still ends at the plan's end, every planned crossing done.
 """
 from __future__ import annotations
 
@@ -28,6 +30,8 @@ from fivebar_sim.kinematics import FiveBarKinematics
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PointStamped, PoseArray
 from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -41,6 +45,8 @@ from ..trajectory import TrajectoryError
 from .common import MODEL_PARAMETERS, PAPER_DEFAULTS, STATE_TOPIC, node_model
 
 _DEFAULTS = PAPER_DEFAULTS["trajectory_generator"]
+#: Re-plans extend a finite run to at most this multiple of its planned stop time.
+MAX_RUN_EXTENSION = 2.0
 PARAMETERS = (
     ParameterSpec("waypoints", _DEFAULTS["waypoints"], "[x0, y0, x1, y1, ...] in metres, the first is the start",
                   read_only=True),
@@ -53,6 +59,8 @@ PARAMETERS = (
                             "goals at rest in its VC band, 1/cond(A) < 2 eps + margin, are refused"),
     ParameterSpec.from_rule(rules.CONTROL_PERIOD_S, 1e-3, read_only=True),
     ParameterSpec.from_rule(rules.STOP_TIME_S, rules.NO_STOP_TIME_S, read_only=True),
+    ParameterSpec("plant_node", "plant", "the plant whose stop_time_s a re-plan extends by the time lost "
+                  "('' = none)", read_only=True),
     STATE_TOPIC,
 ) + MODEL_PARAMETERS
 
@@ -83,7 +91,8 @@ class TrajectoryGeneratorNode(Node):
         self.kin = FiveBarKinematics(model)
         self.recovery = Recovery(self.planner)
         self.period_ns = int(round(values["control_period_s"] * 1e9))
-        self.stop_time_s = values["stop_time_s"]
+        self.stop_time_s = self.planned_stop_time_s = values["stop_time_s"]
+        self._plant_parameters = AsyncParameterClient(self, values["plant_node"]) if values["plant_node"] else None
         self.next_stamp_ns = None       # the stamp announced ahead
         self.origin_ns = None
         self.last_stamp_ns = None
@@ -145,6 +154,17 @@ class TrajectoryGeneratorNode(Node):
                 join = self.recovery.clear(t_s, self.platform_position())
                 self.log("info", "clear", lambda: f"watchdog fault cleared at t = {t_s:.3f} s: re-planned"
                          + (f" ({join.duration_s:.3f} s to {join.end})" if join else ""))
+                self._extend_run()
+
+    def _extend_run(self) -> None:
+        """A finite run ends at the re-planned plan's end: stop_time_s + the delay, here and at the plant;
+        at most twice the planned stop time (a storm of faults ends the run rather than keep it going)."""
+        end = min(self.planned_stop_time_s + self.recovery.delay_s, MAX_RUN_EXTENSION * self.planned_stop_time_s)
+        if self.planned_stop_time_s >= rules.NO_STOP_TIME_S or end <= self.stop_time_s:
+            return
+        self.stop_time_s = end
+        if self._plant_parameters is not None:
+            self._plant_parameters.set_parameters([Parameter("stop_time_s", Parameter.Type.DOUBLE, self.stop_time_s)])
 
     def _on_goal(self, data: bytes) -> None:
         msg = deserialize_message(data, PointStamped)
