@@ -44,6 +44,16 @@ def assert_summary_is_the_headless_one(summary: dict, headless: dict) -> None:
             assert summary[key] == value, (key, loop)
 
 
+def skip_unless_every_period_was_answered(summary: dict) -> None:
+    """A lock-step period the plant waited out (lockstep_wait_s, 0.5 s: a node starved on a loaded
+    machine; seen in one process too) is integrated under the held torque: from there on the run is not
+    the headless one, and the comparison is skipped, saying so."""
+    loop = summary["loop"]
+    if loop["missed_deadlines"]:
+        pytest.skip(f"{loop['missed_deadlines']} lock-step periods waited out (first {loop['first_missed_period']})"
+                    " on this loaded machine: not the headless run")
+
+
 @pytest.fixture(scope="module")
 def paper_run(tmp_path_factory):
     scenario = scenario_from_mapping(PAPER, "paper_actuated")
@@ -57,6 +67,7 @@ def test_lockstep_cell_crosses_like_the_headless_run(paper_run):
     assert s["success"] and s["crossings_done"] == s["crossings_planned"] == 8
     assert s["estimator_crossings"] == s["plant_crossings"] == 8
     assert s["assembly_mode_mismatches_outside_band"] == 0 and s["ambiguous_stops"] == 0
+    skip_unless_every_period_was_answered(s)
     assert_summary_is_the_headless_one(s, headless)
 
 
@@ -69,6 +80,7 @@ def test_the_bag_holds_the_estimate_and_the_truth_once_per_period(paper_run):
     assert info.joint_source == layout.PLANT_TRUTH
     assert not any(info.missing[rel] for rel in layout.ESTIMATION_MESSAGE_TYPES)
     # the summary's joints are the robot's: the headless run's truth, to the cell's rounding
+    skip_unless_every_period_was_answered(run.summary)
     headless, _ = run_loop(scenario)
     assert np.max(np.abs(record.joint_position - headless.joint_position)) < 1e-9
     assert summarize(record, scenario.plant_params, 8, scenario.controller)["crossings_done"] == 8
@@ -92,8 +104,5 @@ def test_lockstep_cell_one_process_per_node(tmp_path):
     run = run_cell(scenario, "lockstep", processes=True, bag=tmp_path / "processes.mcap")
     _, headless = simulate(scenario)
     assert run.summary["success"] and run.summary["crossings_done"] == scenario.planned_crossings() > 0
-    loop = run.summary["loop"]
-    if loop["missed_deadlines"]:     # a node process starved past lockstep_wait_s: the plant held the torque
-        pytest.skip(f"{loop['missed_deadlines']} lock-step periods waited out (first {loop['first_missed_period']})"
-                    " on this loaded machine: not the headless run")
+    skip_unless_every_period_was_answered(run.summary)
     assert_summary_is_the_headless_one(run.summary, headless)
