@@ -201,7 +201,8 @@ class PlantNode(Node):
                 return False
             if not self.get_publishers_info_by_topic(topic):
                 return False
-        own = [self.pub_imu.publisher, self.pub_diag]     # DDS matches (the recorder), not in-process ones + ([self.pub_clock] if self.pub_clock is not None else [])
+        # DDS matches (the recorder), not in-process subscribers
+        own = [self.pub_imu.publisher, self.pub_diag] + ([self.pub_clock] if self.pub_clock is not None else [])
         if not all(pub.get_subscription_count() > 0 for pub in own):
             return False
         # the graph lists an endpoint before DDS has matched it: the recorder says what it matched
@@ -218,7 +219,12 @@ class PlantNode(Node):
         if self.started:                    # a cancelled timer of the EventsExecutor may still fire
             return
         now = time.monotonic_ns()
-        if self.pub_joints.get_subscription_count() < self.min_state_subscribers or not self._recorder_ready():
+        # with actuated-only sensing the estimator answers a sample once its IMU sample is in: it subscribes
+        # to the IMU too (besides the recorder, when there is one)
+        imu_short = self.actuated_only and \
+            self.pub_imu.get_subscription_count() < 1 + (1 if self.recorder_node else 0)
+        if self.pub_joints.get_subscription_count() < self.min_state_subscribers or imu_short or \
+                not self._recorder_ready():
             self._matched_since = None
             return
         if self._matched_since is None:
