@@ -77,14 +77,14 @@ def test_bridge_advertises_the_contract_and_forwards_cdr_unchanged(ctx):
     client = Client(bridge.server.port)
     try:
         channels = {}
-        while len(channels) < len(layout.MESSAGE_TYPES):
+        while len(channels) < len(layout.ALL_MESSAGE_TYPES):
             kind, payload = client.frame()
             msg = json.loads(payload) if kind == 1 else {}
             if msg.get("op") == "advertise":
                 channels.update({c["topic"]: c for c in msg["channels"]})
-        assert set(channels) == {"/" + t.lstrip("/") for t in layout.MESSAGE_TYPES}
+        assert set(channels) == {"/" + t.lstrip("/") for t in layout.ALL_MESSAGE_TYPES}
         for topic, c in channels.items():
-            type_name = layout.MESSAGE_TYPES[topic.lstrip("/") if topic != layout.CLOCK else topic]
+            type_name = layout.ALL_MESSAGE_TYPES[topic.lstrip("/") if topic != layout.CLOCK else topic]
             assert (c["encoding"], c["schemaName"], c["schemaEncoding"]) == ("cdr", type_name, "ros2msg")
             assert c["schema"] == message_definition(type_name)
         client.send_json({"op": "subscribe",

@@ -9,6 +9,7 @@ import yaml
 from mcap_ros2.reader import read_ros2_messages
 
 from fivebar_control.cell import run_cell
+from fivebar_control.nodes.trajectory_generator import MAX_RUN_EXTENSION
 from fivebar_control.headless import run_scenario
 from fivebar_control.scenario import load_scenario, scenario_from_mapping
 from fivebar_msgs_py import layout
@@ -32,7 +33,10 @@ def commands_by_period(bag) -> dict[int, tuple[float, float]]:
 def assert_loop_figures_sane(loop: dict, steps_expected: int, d: int) -> None:
     context = str(loop)
     assert loop["pipeline_periods"] == d
-    assert abs(loop["steps"] - steps_expected) <= 1, context
+    if loop["watchdog_recoveries"] == 0:
+        assert abs(loop["steps"] - steps_expected) <= 1, context
+    else:   # each re-plan extends the run by the time it lost, to at most twice the plan
+        assert steps_expected - 1 <= loop["steps"] <= MAX_RUN_EXTENSION * steps_expected + 1, context
     # one deadline per integrated period once a command can exist (the first d - 1 periods have none)
     assert loop["deadlines"] == loop["steps"] - (d - 1), context
     assert 0 <= loop["missed_deadlines"] <= loop["deadlines"], context
@@ -63,8 +67,13 @@ def test_realtime_paper_run_reports_its_timing_and_crosses_8_of_8_when_on_time(t
     assert_loop_figures_sane(s["loop"], steps, 1)
     # what each node really got, read from the OS
     if processes:
-        assert set(s["loop"]["scheduling"]) >= {"plant", "supervisor", "recorder"}
-        assert s["loop"]["scheduling"]["recorder"].startswith("SCHED_OTHER")
+        scheduling = s["loop"]["scheduling"]
+        assert set(scheduling) >= {"plant", "supervisor", "recorder", "mechanism_publisher"}
+        # the control path at one priority, the recorder below it, the drawing at normal priority
+        if scheduling["plant"].startswith("SCHED_FIFO"):       # granted (root, or CAP_SYS_NICE and rtprio)
+            priority = {n: int(scheduling[n].split()[1]) for n in ("plant", "supervisor", "recorder")}
+            assert priority["supervisor"] == priority["plant"] > priority["recorder"] > 0, scheduling
+        assert scheduling["mechanism_publisher"].startswith("SCHED_OTHER"), scheduling
 
 
 def test_lockstep_with_a_pipeline_equals_the_headless_run_with_the_same_delay(tmp_path):

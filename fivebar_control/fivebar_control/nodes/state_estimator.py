@@ -91,7 +91,7 @@ class StateEstimatorNode(Node):
         if not self.context.ok():
             return
         t = self.estimator.tracker
-        status = DiagnosticStatus(name="fivebar state_estimator", hardware_id="fivebar")
+        status = DiagnosticStatus(name=layout.ESTIMATOR_STATUS, hardware_id="fivebar")
         if t.ambiguous:
             status.level = DiagnosticStatus.WARN
             status.message = "stopped inside the Type 2 band: assembly mode ambiguous"

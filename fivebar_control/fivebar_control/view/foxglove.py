@@ -1,7 +1,7 @@
 """`fivebar foxglove`: the cell's topics served live to Foxglove over its WebSocket protocol (foxglove-sdk).
 
-Every topic of the contract (fivebar_msgs_py.layout.MESSAGE_TYPES, in the node's namespace) is
-subscribed raw and forwarded unchanged: CDR bytes with the ``ros2msg`` definition that rosbag2 writes
+Every topic of the contract (fivebar_msgs_py.layout.ALL_MESSAGE_TYPES, the estimator's too, in the node's
+namespace) is subscribed raw and forwarded unchanged: CDR bytes with the ``ros2msg`` definition that rosbag2 writes
 into bags (:func:`..bag.definitions.message_definition`), so Foxglove decodes the live cell exactly as
 it decodes the cell's bags and docs/foxglove/fivebar-cell.json works on both. Log time = receive time
 (wall clock). Nothing is published into the graph, and the bridge is no part of the control path.
@@ -41,7 +41,7 @@ class FoxgloveBridge(Node):
         except (RuntimeError, ValueError, OSError) as exc:
             raise ParameterRefused(f"foxglove_bridge: cannot serve on {values['host']}:{values['port']}: {exc}") from None
         self.forwarded: dict[str, int] = {}
-        for rel, type_name in layout.MESSAGE_TYPES.items():
+        for rel, type_name in layout.ALL_MESSAGE_TYPES.items():
             profile = qos.RECORDER_LATCHED if rel == layout.PLANNED_PATH else qos.RECORDER
             topic = self.resolve_topic_name(rel)
             channel = foxglove.Channel(topic, message_encoding="cdr", context=self._fox,
