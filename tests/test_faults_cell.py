@@ -88,7 +88,9 @@ def zero_torque_runs(applied: np.ndarray) -> list[tuple[int, int]]:
 
 
 # Known and open (issue 9): after a killed CTC is restarted across processes in real time, the watchdog
-# sometimes does not clear within the run (2 of 4 runs here); the stalled supervisor always recovers.
+# sometimes does not clear within the run (passed 2 of 4 runs, then 2 of 3 with one SCHED_FIFO priority
+# for the control path: that layout is CPU-bound on 2 cores, docs/realtime.md); the stalled supervisor
+# recovers.
 KILLED_CTC_RECOVERY = pytest.mark.xfail(reason="restarted CTC: the watchdog does not always clear in real time "
                                         "across processes (open, issue 9)", strict=False)
 
