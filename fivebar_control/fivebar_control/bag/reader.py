@@ -99,11 +99,14 @@ def _make_decoder(scanner: McapScanner, cid: int, keep_messages: bool) -> TopicD
 
 
 def read_bag(path: str | os.PathLike, topics: Iterable[str] | None = None, *,
-             keep_messages: bool = True) -> BagContents:
-    """Every (selected) topic of an MCAP bag, decoded. Raises :class:`BagError`."""
+             keep_messages: bool = True, count_only: Iterable[str] = ()) -> BagContents:
+    """Every (selected) topic of an MCAP bag, decoded; the messages of ``count_only`` topics (names as
+    ``topics``) only counted and timed, not decoded (the drawing's MarkerArrays took as long to decode as
+    a real-time run lasts). Raises :class:`BagError`."""
     path = _resolve(os.fspath(path))
     scanner = _open(path)
     wanted = None if topics is None else set(topics)
+    counted = set(count_only)
     decoders: dict[int, TopicDecoder | None] = {}
     with scanner:
         for batch in scanner.batches():
@@ -114,8 +117,9 @@ def read_bag(path: str | os.PathLike, topics: Iterable[str] | None = None, *,
             for sel in np.split(order, cuts):
                 cid = int(batch.channel_id[sel[0]])
                 if cid not in decoders:
-                    decoders[cid] = (_make_decoder(scanner, cid, keep_messages)
-                                     if _selected(scanner.channels[cid].topic, wanted) else None)
+                    topic = scanner.channels[cid].topic
+                    keep = keep_messages and not (counted and _selected(topic, counted))
+                    decoders[cid] = _make_decoder(scanner, cid, keep) if _selected(topic, wanted) else None
                 dec = decoders[cid]
                 if dec is not None:
                     dec.add(raw, buf, batch.offset[sel], batch.length[sel], batch.log_time[sel],
@@ -358,7 +362,7 @@ def read_run(path: str | os.PathLike, namespace: str | None = None) -> tuple[Run
     (:attr:`RunInfo.damage` lists them). joint_states of the actuated joints only: the five joints from
     ``plant/truth`` and :attr:`RunInfo.estimation` from the estimator's topics (:mod:`.estimation`).
     """
-    bag = read_bag(path)
+    bag = read_bag(path, count_only=(layout.MECHANISM,))    # the drawing: counted, not needed here
     _check_ros(bag)
     ns = find_namespace(bag.topics) if namespace is None else namespace.rstrip("/")
     topic = _run_topics(bag, ns)
