@@ -80,6 +80,12 @@ def stamps(bag, topic) -> np.ndarray:
     return np.array(sorted(out))
 
 
+def arrivals(bag, topic) -> np.ndarray:
+    """Sorted receive times [ns] of a topic's messages at the recorder (wall clock, as the real-time
+    plant's stamps)."""
+    return np.array(sorted(m.log_time_ns for m in read_ros2_messages(str(bag), topics=["/" + topic])))
+
+
 def zero_torque_runs(applied: np.ndarray) -> list[tuple[int, int]]:
     """(first, last) sample index of every stretch of exactly zero applied torque (the watchdog's)."""
     zero = np.all(applied == 0.0, axis=1)
@@ -109,15 +115,19 @@ def test_faults_realtime_watchdog_zeroes_the_torque_and_the_cell_recovers(tmp_pa
     # room for a restart (a new process: imports, compiled kernels, discovery: seconds on a loaded machine)
     run, fault_ns = run_with_fault(tmp_path, "realtime", 8.0 if fault_kind == "kill-ctc" else 4.0, fault)
     record, _ = read_run(run.bag_path)
-    samples, answered = stamps(run.bag_path, layout.JOINT_STATES), stamps(run.bag_path, layout.COMMAND)
+    samples = stamps(run.bag_path, layout.JOINT_STATES)
     runs = [(a, b) for a, b in zero_torque_runs(record.applied_torque) if samples[b] >= fault_ns]
     assert runs, "the watchdog never zeroed the torque after the fault"
     first, last = runs[0]
-    # zero torque within the watchdog bound after the last sample that was answered before it
-    last_answered = np.searchsorted(samples, answered[answered < samples[first]].max())
-    print(f"torque zero {first - last_answered} periods after the last answer, for {last - first + 1} periods")
-    # (+10: under load the real-time plant integrates several overdue periods in one tick)
-    assert first - last_answered <= WATCHDOG_PERIODS + 10
+    # zero torque within the watchdog bound after the last answer arrived (its receive time: a chain
+    # running behind answers old samples, so the answered stamp would overstate the wait)
+    arrived = arrivals(run.bag_path, layout.COMMAND)
+    last_arrival = arrived[arrived < samples[first]].max()
+    waited = (samples[first] - last_arrival) / 1e6
+    print(f"torque zero {waited:.1f} periods after the last answer arrived, for {last - first + 1} samples")
+    # (+ d = 2: the last answer applies d periods after its sample; +10: under load the real-time plant
+    # integrates several overdue periods in one tick)
+    assert waited <= WATCHDOG_PERIODS + 2 + 10
     # the controllers came back and the catch-up stayed inside the torque limit
     assert last < len(record) - 10 and np.any(record.applied_torque[last + 1:] != 0.0)
     limit = np.array(load_scenario(str(tmp_path / "faults.yaml")).plant_params.torque_limit_Nm)
