@@ -11,6 +11,7 @@ from mcap_ros2.reader import read_ros2_messages
 from rosbags.highlevel import AnyReader
 
 from fivebar_control.cell import run_cell
+from fivebar_control.nodes.trajectory_generator import MAX_RUN_EXTENSION
 from fivebar_control.headless import run_scenario, simulate
 from fivebar_control.metrics import FINAL_ERROR_LIMIT_M
 from fivebar_control.scenario import load_scenario
@@ -115,7 +116,13 @@ def test_realtime_cell_runs_on_the_wall_clock(tmp_path):
     if stats["missed_deadlines"] == 0:
         assert run.summary["crossings_done"] == 1 and run.summary["success"], context
         assert run.summary["final_tracking_error_m"] < FINAL_ERROR_LIMIT_M, context
-    assert stamps[-1] - stamps[0] == round(load_scenario(str(spec)).duration_s * 1e3) * 1_000_000, context
+    # the last sample is at the scenario's end, or later by what re-plans after watchdog faults added
+    # (the trajectory generator extends the run by the time lost, to at most MAX_RUN_EXTENSION x)
+    planned_ns = round(load_scenario(str(spec)).duration_s * 1e3) * 1_000_000
+    if stats["watchdog_recoveries"] == 0:
+        assert stamps[-1] - stamps[0] == planned_ns, context
+    else:
+        assert planned_ns <= stamps[-1] - stamps[0] <= MAX_RUN_EXTENSION * planned_ns, context
     assert run.summary["periods"] == len(stamps), context
     assert run.summary["max_abs_torque_Nm"] > 0.0, context
 

@@ -119,12 +119,16 @@ def test_faults_realtime_watchdog_zeroes_the_torque_and_the_cell_recovers(tmp_pa
     runs = [(a, b) for a, b in zero_torque_runs(record.applied_torque) if samples[b] >= fault_ns]
     assert runs, "the watchdog never zeroed the torque after the fault"
     first, last = runs[0]
-    # zero torque within the watchdog bound after the last answer arrived (its receive time: a chain
-    # running behind answers old samples, so the answered stamp would overstate the wait)
-    arrived = arrivals(run.bag_path, layout.COMMAND)
-    last_arrival = arrived[arrived < samples[first]].max()
-    waited = (samples[first] - last_arrival) / 1e6
-    print(f"torque zero {waited:.1f} periods after the last answer arrived, for {last - first + 1} samples")
+    # zero torque within the watchdog bound after the last answer. Two upper bounds of that wait, from the
+    # bag: since the stamp of the last sample answered (overstates it when the chain runs behind and
+    # answers old samples) and since the last answer's arrival at the recorder (overstates it when the
+    # recorder missed answers); the smaller one is checked
+    answered, arrived = stamps(run.bag_path, layout.COMMAND), arrivals(run.bag_path, layout.COMMAND)
+    waits = ((samples[first] - answered[answered < samples[first]].max()) / 1e6,
+             (samples[first] - arrived[arrived < samples[first]].max()) / 1e6)
+    waited = min(waits)
+    print(f"torque zero {waits[0]:.1f} periods after the last answered sample, {waits[1]:.1f} after the last "
+          f"answer arrived, for {last - first + 1} samples")
     # (+ d = 2: the last answer applies d periods after its sample; +10: under load the real-time plant
     # integrates several overdue periods in one tick)
     assert waited <= WATCHDOG_PERIODS + 2 + 10
