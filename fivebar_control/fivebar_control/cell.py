@@ -49,10 +49,11 @@ ESTIMATOR_NODE = {"state_estimator": ("fivebar_control.nodes.state_estimator", "
 #: Nodes whose state samples come from the estimator when it runs.
 ESTIMATE_READERS = ("trajectory_generator", "ctc_controller", "vc_controller", "supervisor", "mechanism_publisher")
 MODES = ("lockstep", "realtime")
-#: Watchers that only listen: in a real-time "one process" cell they run in child processes at normal
-#: priority, the control path alone in the cell's process. Under one GIL their work (a mechanism frame is
-#: ~1 ms of Python every 20 ms; the recorder's writer ~30 us a message, ten messages a period) delays the
-#: chain past its deadlines: measured, the recorder's writer thread alone stretched the 1 kHz tick to 2 ms.
+#: Watchers that only listen: in a real-time "one process" cell they run in child processes (at their own
+#: priorities, RT_PRIORITY_OFFSETS), the control path alone in the cell's process. Under one GIL their
+#: work (a mechanism frame is ~1 ms of Python every 20 ms; the recorder's writer ~30 us a message, ten
+#: messages a period) delays the chain past its deadlines: measured, the recorder's writer thread alone
+#: stretched the 1 kHz tick to 2 ms.
 OUT_OF_PROCESS_WATCHERS = ("mechanism_publisher", "recorder")
 #: Nodes a --processes cell restarts when they die (the plant's watchdog holds the robot meanwhile);
 #: a new plant would restart the physics and a new recorder would refuse the existing bag.
@@ -247,8 +248,8 @@ def _run_in_process(scenario: Scenario, params: dict[str, dict], mode: str, exec
         intra_process.attach(context)   # the control path's samples between its nodes without DDS
     nodes = {}
     outside = [n for n in cell_nodes(scenario) if mode == "realtime" and n in OUT_OF_PROCESS_WATCHERS]
-    watchers = _watcher_processes(scenario, params, outside)
-    with StopRequest() as stop:     # from here on SIGINT/SIGTERM (any number) only end the stepping early
+    # from StopRequest on SIGINT/SIGTERM (any number) only end the stepping early
+    with node_processes(scenario, params, outside) as watchers, StopRequest() as stop:
         try:
             watchers.start()
             for name, (module, cls, _) in cell_nodes(scenario).items():
@@ -287,22 +288,26 @@ def _run_in_process(scenario: Scenario, params: dict[str, dict], mode: str, exec
                 n.destroy_node()
             rclpy.try_shutdown(context=context)
             intra_process.detach(context)
-            if watchers.commands:
-                os.unlink(watchers.commands[outside[0]][-1])
 
 
-def _watcher_processes(scenario: Scenario, params: dict[str, dict], names: list[str]) -> ProcessSupervisor:
-    """The child processes of the watchers ``names`` (the last argument of each command: their parameter
-    file), not started; none for no names."""
-    commands = {}
+@contextlib.contextmanager
+def node_processes(scenario: Scenario, params: dict[str, dict], names, restartable=()):
+    """A ProcessSupervisor (not started) of the nodes ``names``, each run as its console script with
+    ``-r __node:=<name> --params-file F``, one parameter file F for all of them, removed on exit; no
+    process for no names."""
+    commands, params_file = {}, None
     if names:
         with tempfile.NamedTemporaryFile("w", suffix=".yaml", delete=False) as f:
-            params_file = f.name
-        write_parameter_file({n: params[n] for n in names}, Path(params_file))
+            params_file = Path(f.name)
+        write_parameter_file({n: params[n] for n in names}, params_file)
         nodes = cell_nodes(scenario)
-        commands = {n: node_command(nodes[n][0], nodes[n][2], ["-r", f"__node:={n}", "--params-file", params_file])
+        commands = {n: node_command(nodes[n][0], nodes[n][2], ["-r", f"__node:={n}", "--params-file", str(params_file)])
                     for n in names}
-    return ProcessSupervisor(commands, ros_environment())
+    try:
+        yield ProcessSupervisor(commands, ros_environment(), restartable=restartable)
+    finally:
+        if params_file is not None:
+            params_file.unlink(missing_ok=True)
 
 
 def run_processes(scenario: Scenario, params: dict[str, dict], timeout_s: float | None = None) -> tuple[dict, dict]:
@@ -312,49 +317,42 @@ def run_processes(scenario: Scenario, params: dict[str, dict], timeout_s: float 
     from diagnostic_msgs.msg import DiagnosticArray
     from fivebar_msgs_py import qos
 
-    env = ros_environment()
-    with tempfile.NamedTemporaryFile("w", suffix=".yaml", delete=False) as f:
-        params_file = f.name
-    write_parameter_file(params, Path(params_file))
-    commands = {name: node_command(module, func, ["-r", f"__node:={name}", "--params-file", params_file])
-                for name, (module, _, func) in cell_nodes(scenario).items()}
-    procs = ProcessSupervisor(commands, env, restartable=RESTARTABLE)
-    context = Context()
-    rclpy.init(context=context, args=[])
-    status: dict = {}
-    with StopRequest() as stop:     # from here on SIGINT/SIGTERM (any number) end the run in order
-        try:
-            procs.start()
-            node = rclpy.create_node("fivebar_cell_monitor", context=context)
+    with node_processes(scenario, params, list(cell_nodes(scenario)), restartable=RESTARTABLE) as procs:
+        context = Context()
+        rclpy.init(context=context, args=[])
+        status: dict = {}
+        with StopRequest() as stop:     # from here on SIGINT/SIGTERM (any number) end the run in order
+            try:
+                procs.start()
+                node = rclpy.create_node("fivebar_cell_monitor", context=context)
 
-            def on_diag(msg: DiagnosticArray) -> None:
-                for s in msg.status:
-                    if s.name == layout.PLANT_STATUS:
-                        status.update({kv.key: kv.value for kv in s.values})
-            node.create_subscription(DiagnosticArray, layout.DIAGNOSTICS, on_diag, qos.STREAM)
-            ex = make_executor("events", context)
-            ex.add_node(node)
-            limit = timeout_s if timeout_s is not None else run_timeout_s(scenario, "processes")
-            t_end = time.monotonic() + limit
+                def on_diag(msg: DiagnosticArray) -> None:
+                    for s in msg.status:
+                        if s.name == layout.PLANT_STATUS:
+                            status.update({kv.key: kv.value for kv in s.values})
+                node.create_subscription(DiagnosticArray, layout.DIAGNOSTICS, on_diag, qos.STREAM)
+                ex = make_executor("events", context)
+                ex.add_node(node)
+                limit = timeout_s if timeout_s is not None else run_timeout_s(scenario, "processes")
+                t_end = time.monotonic() + limit
 
-            def done() -> bool:
-                if stop.requested:
-                    return True
-                procs.poll()
-                return status.get("finished") == "True" or time.monotonic() > t_end
-            spin_until(ex, context, done, timeout_s=0.05)
-            if status.get("finished") != "True" and not stop.requested:
-                raise TimeoutError(f"the cell did not finish the scenario within {limit:.0f} s")
-            scheduling = {n: process_scheduling(pid) for n, pid in procs.pids().items()}
-            t_drain = time.monotonic() + (DRAIN_AFTER_SIGNAL_S if stop.requested else DRAIN_S)["processes"]
-            spin_until(ex, context, lambda: time.monotonic() > t_drain, timeout_s=0.05)
-            node.destroy_node()
-            run = {"supervision": procs.report(), **({"interrupted_by": stop.describe()} if stop.requested else {})}
-            return {**{k: diagnostic_value(v) for k, v in status.items()}, "scheduling": scheduling, **run}, {}
-        finally:
-            procs.stop(order=("plant", "recorder"))
-            rclpy.try_shutdown(context=context)
-            os.unlink(params_file)
+                def done() -> bool:
+                    if stop.requested:
+                        return True
+                    procs.poll()
+                    return status.get("finished") == "True" or time.monotonic() > t_end
+                spin_until(ex, context, done, timeout_s=0.05)
+                if status.get("finished") != "True" and not stop.requested:
+                    raise TimeoutError(f"the cell did not finish the scenario within {limit:.0f} s")
+                scheduling = {n: process_scheduling(pid) for n, pid in procs.pids().items()}
+                t_drain = time.monotonic() + (DRAIN_AFTER_SIGNAL_S if stop.requested else DRAIN_S)["processes"]
+                spin_until(ex, context, lambda: time.monotonic() > t_drain, timeout_s=0.05)
+                node.destroy_node()
+                run = {"supervision": procs.report(), **({"interrupted_by": stop.describe()} if stop.requested else {})}
+                return {**{k: diagnostic_value(v) for k, v in status.items()}, "scheduling": scheduling, **run}, {}
+            finally:
+                procs.stop(order=("plant", "recorder"))
+                rclpy.try_shutdown(context=context)
 
 
 def realtime_parameters(scenario: Scenario, mode: str, rt_priority: int, pipeline_periods: int) -> dict[str, dict]:

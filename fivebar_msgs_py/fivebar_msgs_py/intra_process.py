@@ -60,7 +60,6 @@ class IntraProcessBus:
         self._subscriptions: dict[str, list[BusSubscription]] = collections.defaultdict(list)
         self._pending: collections.deque = collections.deque()
         self._outbox: collections.deque = collections.deque()
-        self.delivered = 0
 
     def carries(self, topic: str) -> bool:
         """Whether ``topic`` (a relative name of layout) goes over the bus."""
@@ -107,7 +106,6 @@ class IntraProcessBus:
             callback, data = pending.popleft()
             callback(data)
             n += 1
-        self.delivered += n
         outbox = self._outbox
         while outbox:
             publisher, data = outbox.popleft()
@@ -129,3 +127,9 @@ def detach(context) -> None:
 def bus_of(context) -> IntraProcessBus | None:
     """The bus attached to ``context``, or None (every topic over DDS)."""
     return _BUSES.get(id(context))
+
+
+def bus_for(context, topic: str) -> IntraProcessBus | None:
+    """The bus of ``context`` when it carries ``topic`` (a relative name of layout), else None (DDS)."""
+    bus = _BUSES.get(id(context))
+    return bus if bus is not None and bus.carries(topic) else None

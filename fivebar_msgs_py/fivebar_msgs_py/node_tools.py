@@ -26,7 +26,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 
 from . import layout, qos
-from .intra_process import BusSubscription, bus_of
+from .intra_process import BusSubscription, bus_for, bus_of
 from .realtime import MAX_PRIORITY, SchedulingError, apply_scheduling, request_from_ros_args
 from .rules import Rule
 from .yamlfile import YamlInputError, parse_yaml
@@ -208,15 +208,14 @@ class InputGuard:
                 handle(data)
             except Exception as exc:  # noqa: BLE001 - any input must not kill the node: refuse and count it
                 self.refuse(topic, exc)
-        bus = bus_of(self.node.context)
-        if bus is not None and bus.carries(topic):
+        bus = bus_for(self.node.context, topic)
+        if bus is not None:
             return bus.subscribe(self.node.resolve_topic_name(topic), self.node.get_name(), callback)
         return self.node.create_subscription(msg_type, topic, callback, qos_profile, raw=True)
 
     def intra_process(self, topic: str) -> bool:
         """Whether this node takes ``topic`` from the intra-process bus (not from DDS)."""
-        bus = bus_of(self.node.context)
-        return bus is not None and bus.carries(topic)
+        return bus_for(self.node.context, topic) is not None
 
     def refuse(self, topic: str, exc: Exception) -> None:
         """Count one refused sample of ``topic``; log it unless that (topic, reason) was logged lately."""
@@ -260,8 +259,7 @@ class Output:
     def __init__(self, node: Node, msg_type, topic: str, qos_profile):
         self.publisher = node.create_publisher(msg_type, topic, qos_profile)
         self.topic_name = self.publisher.topic_name
-        bus = bus_of(node.context)
-        self._bus = bus if bus is not None and bus.carries(topic) else None
+        self._bus = bus_for(node.context, topic)
 
     def publish(self, data: bytes) -> None:
         if self._bus is not None:

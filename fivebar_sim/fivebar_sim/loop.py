@@ -20,9 +20,9 @@ MODES = ("lockstep", "realtime")
 PIPELINE_PERIODS = Rule("pipeline_periods", "pipeline depth d [periods]: the command answering sample k is "
                         "applied from tick k + d", 1, 100, integer=True)
 #: Real time: how often per control period the plant's timer looks at the wall clock. A periodic timer
-#: of one period neither keeps the grid (rclpy's EventsExecutor here: 1.004 ms median for 1 ms, so the
-#: ticks slip a whole period every ~250) nor fires on the same side of a grid point each time (a tick
-#: that fires 5 us early integrates nothing, the next one two periods: a miss). Polling at a quarter of
+#: of one period neither keeps the grid (rclpy's EventsExecutor here: a 1 ms timer fired 1931 times in
+#: 2 s, 1.036 ms mean) nor fires on the same side of a grid point each time (a tick that fires a few us
+#: early integrates nothing, the next one two periods: a miss). Polling at a quarter of
 #: a period and counting the periods elapsed on the wall clock keeps the grid whatever the timer does;
 #: a sample is out at most a quarter period (plus wake-up) after its grid point.
 REALTIME_POLLS_PER_PERIOD = 4

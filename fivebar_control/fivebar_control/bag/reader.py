@@ -101,8 +101,8 @@ def _make_decoder(scanner: McapScanner, cid: int, keep_messages: bool) -> TopicD
 def read_bag(path: str | os.PathLike, topics: Iterable[str] | None = None, *,
              keep_messages: bool = True, count_only: Iterable[str] = ()) -> BagContents:
     """Every (selected) topic of an MCAP bag, decoded; the messages of ``count_only`` topics (names as
-    ``topics``) only counted and timed, not decoded (the drawing's MarkerArrays took as long to decode as
-    a real-time run lasts). Raises :class:`BagError`."""
+    ``topics``) only counted and timed, not decoded (a real-time paper bag: 0.25 s with its 123 MarkerArray
+    frames decoded, 0.06 s without). Raises :class:`BagError`."""
     path = _resolve(os.fspath(path))
     scanner = _open(path)
     wanted = None if topics is None else set(topics)
