@@ -5,9 +5,11 @@ one process per node, quiet and under a bounded background load, every row repea
                                              [--rt-priority 40] [--load-processes 2] [--breakdown-only]
 
 Prints one table: per (layout, d, load), min/median/max over the repeats of the deadline-met fraction
-and of the state->command latency p50/p99 over every answer (late ones included), for the raw chain
+and of the state->command latency p50/p99 over every answer (late ones included), for the machine's own
+floor (bench/machine_floor.py: a loop with no ROS and no work at the plant's poll points, in Python and,
+with a C compiler, in C: the periods the machine itself gives a 1 kHz loop), the raw chain
 (bench/raw_chain.py: the cell plant's protocol with trivial callbacks) and the cell
-(`fivebar cell --mode realtime`), and the cell/raw ratios of the medians. Both run with the same
+(`fivebar cell --mode realtime`), and the cell/raw and cell/floor ratios of the medians. Both run with the same
 scheduling (SCHED_FIFO ``--rt-priority``, ``RMW_FASTRTPS_PUBLICATION_MODE``). The background load is
 ``--load-processes`` busy loops at normal priority, started before and stopped after each run (bounded
 by the run's length). Then the period breakdown: where the microseconds of one period go, per node and
@@ -29,6 +31,7 @@ os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("ROS_DOMAIN_ID", "68")
 sys.path.insert(0, str(Path(__file__).parent))
 
+import machine_floor  # noqa: E402
 import raw_chain  # noqa: E402
 from bench_cell import scenario_file  # noqa: E402
 
@@ -57,7 +60,9 @@ def background_load(processes: int, seconds: float):
             p.join(5)
 
 
-def one_row(kind: str, processes: bool, d: int, args, spec: str, tmp: Path, n: int) -> dict:
+def one_row(kind: str, processes: bool, d: int, args, spec: str, tmp: Path, n: int) -> dict | None:
+    if kind in ("python", "c"):
+        return machine_floor.run_floor(args.seconds, args.rt_priority, kind, tmp, d)
     if kind == "raw":
         return raw_chain.run_chain("realtime", args.seconds, processes, args.rt_priority, d)
     bag = tmp / f"rt-{processes}-{d}-{n}.mcap"
@@ -86,12 +91,14 @@ def harness(args) -> None:
                       if (p, d) in picked]
         for where, processes, d in wanted:
             for load in (0, args.load_processes):
-                runs = {"raw": [], "cell": []}
+                runs = {"python": [], "c": [], "raw": [], "cell": []}
                 for n in range(args.repeats):
-                    for kind in ("raw", "cell"):
+                    for kind in runs:
                         length = args.seconds + (25.0 if processes else 10.0)
                         with background_load(load, length) if load else contextlib.nullcontext():
-                            runs[kind].append(one_row(kind, processes, d, args, spec, Path(tmp), n))
+                            result = one_row(kind, processes, d, args, spec, Path(tmp), n)
+                        if result is not None:          # None: no C compiler for the C floor
+                            runs[kind].append(result)
                 rows.append((where, d, f"load {load}" if load else "quiet", runs))
                 print_row(*rows[-1], flush=True)
     print()
@@ -103,20 +110,24 @@ def harness(args) -> None:
         print_row(*row)
 
 
-HEADER = (f"{'layout':<21} {'d':>2} {'load':<7} | {'raw met':<17} {'cell met':<17} {'ratio':>5} | "
+HEADER = (f"{'layout':<21} {'d':>2} {'load':<7} | {'floor met py':<20} {'floor met C':<20} | "
+          f"{'raw met':<17} {'cell met':<17} {'/raw':>5} {'/floor':>6} | "
           f"{'raw p50/p99 [us]':<17} {'cell p50/p99 [us]':<17} {'p99 ratio':>9} | cell crossings")
 
 
 def print_row(where, d, load, runs, flush=False) -> None:
     raw, cell = runs["raw"], runs["cell"]
     med = {k: {q: statistics.median(r[q] for r in runs[k]) for q in ("deadline_met_fraction", "latency_p50_s",
-                                                                      "latency_p99_s")} for k in runs}
+                                                                      "latency_p99_s")} for k in ("raw", "cell")}
     ratio = med["cell"]["deadline_met_fraction"] / med["raw"]["deadline_met_fraction"]
+    floor = statistics.median(r["deadline_met_fraction"] for r in runs["python"])
+    floors = [spread([r["deadline_met_fraction"] for r in runs[k]], fmt="{:.4f}") if runs[k] else "no compiler"
+              for k in ("python", "c")]
     p99_ratio = med["cell"]["latency_p99_s"] / med["raw"]["latency_p99_s"]
     crossings = ",".join(sorted({f"{r['crossings']}{'' if r['success'] else ' FAIL'}" for r in cell}))
-    print(f"{where:<21} {d:>2} {load:<7} | "
+    print(f"{where:<21} {d:>2} {load:<7} | {floors[0]:<20} {floors[1]:<20} | "
           f"{spread([r['deadline_met_fraction'] for r in raw]):<17} "
-          f"{spread([r['deadline_met_fraction'] for r in cell]):<17} {ratio:5.2f} | "
+          f"{spread([r['deadline_met_fraction'] for r in cell]):<17} {ratio:5.2f} {med['cell']['deadline_met_fraction'] / floor:6.2f} | "
           f"{med['raw']['latency_p50_s'] * 1e6:6.0f}/{med['raw']['latency_p99_s'] * 1e6:<8.0f}  "
           f"{med['cell']['latency_p50_s'] * 1e6:6.0f}/{med['cell']['latency_p99_s'] * 1e6:<8.0f}  "
           f"{p99_ratio:9.2f} | {crossings}", flush=flush)

@@ -106,3 +106,13 @@ def test_granted_fifo_is_inherited_by_threads_started_afterwards():
     assert out["granted"] == ["SCHED_FIFO", 5]
     assert out["thread"] == [out["fifo"], 5]                     # DDS threads would inherit it the same way
     assert out["after"] == out["other"]                          # restored after the block
+
+
+def test_cell_gone_only_when_the_cell_that_started_the_node_is_no_longer_its_parent(monkeypatch):
+    from fivebar_msgs_py.realtime import CELL_PID_VARIABLE, cell_gone
+    monkeypatch.delenv(CELL_PID_VARIABLE, raising=False)
+    assert not cell_gone()                          # not started by a cell (ros2 run, launch, compose)
+    monkeypatch.setenv(CELL_PID_VARIABLE, str(os.getppid()))
+    assert not cell_gone()                          # its cell is its parent
+    monkeypatch.setenv(CELL_PID_VARIABLE, str(os.getppid() + 1))
+    assert cell_gone()                              # re-parented: the cell died

@@ -3,12 +3,14 @@ the bag is finalised (summary and index) with every message the recorder receive
 the summary of what ran. Each run is bounded (a lock-step cell interrupted after ~2 s of stepping)."""
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
 import sys
 import time
 
+import psutil
 import pytest
 import yaml
 from mcap.reader import NonSeekingReader, make_reader
@@ -98,6 +100,42 @@ def test_signals_end_the_cell_cleanly_mid_run(tmp_path, processes, sig, group, t
     assert code == 0, (tmp_path / "cell.err").read_text()[-3000:]
     assert stopped_s < STOP_BOUND_S
     assert "periods" in text and "interrupted_by" in text and signal.Signals(sig).name in text
+    assert "Traceback" not in (tmp_path / "cell.err").read_text()
+    assert_finalised(bag)
+
+
+@pytest.mark.parametrize("processes, mode", [(False, "realtime"), (True, "lockstep")],
+                         ids=["one-process-realtime", "processes-lockstep"])
+def test_signals_killed_cell_leaves_no_node_running(tmp_path, processes, mode):
+    """SIGKILL to the cell alone (an OOM kill, a closed terminal): the node processes it started (the
+    watchers of a real-time one-process cell; every node with --processes) get SIGTERM from the kernel
+    and end: none outlives its cell (left at SCHED_FIFO they only take the machine's CPU), and the
+    recorder still finalises the bag with every message it received."""
+    bag = tmp_path / "cell.mcap"
+    args = [sys.executable, "-m", "fivebar_control.cli", "cell", "--mode", mode, "--scenario",
+            str(long_scenario(tmp_path)), "--bag", str(bag)] + (["--processes"] if processes else [])
+    proc, out, err = start(args, tmp_path, "cell")
+    children = []
+    try:
+        wait_for(tmp_path / "cell.err", "recording")
+        t_end = time.monotonic() + 60.0
+        while not (bag.exists() and bag.stat().st_size > 20_000) and time.monotonic() < t_end:
+            time.sleep(0.05)
+        children = psutil.Process(proc.pid).children(recursive=True)
+        assert children and proc.poll() is None, "no node process, or the run ended before the kill"
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+        t0 = time.monotonic()
+        _, alive = psutil.wait_procs(children, timeout=STOP_BOUND_S)
+        stopped_s = time.monotonic() - t0
+    finally:
+        for child in children:
+            with contextlib.suppress(psutil.NoSuchProcess):
+                child.kill()
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    print(f"{len(children)} node processes ended {stopped_s:.2f} s after the cell was killed")
+    assert not alive, f"node processes outlived their cell: {[p.pid for p in alive]}"
     assert "Traceback" not in (tmp_path / "cell.err").read_text()
     assert_finalised(bag)
 

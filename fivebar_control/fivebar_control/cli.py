@@ -71,9 +71,9 @@ def build_parser() -> argparse.ArgumentParser:
     cell.add_argument("--executor", choices=("events", "single"), default="events",
                       help="executor of the one-process cell (EventsExecutor by default)")
     cell.add_argument("--rt-priority", type=int, default=DEFAULT_RT_PRIORITY, metavar="P",
-                      help=f"realtime mode: SCHED_FIFO priority of the control path (plant P, controllers and "
-                      f"supervisor P-1, trajectory generator P-2; recorder normal); 0: normal scheduling "
-                      f"(default {DEFAULT_RT_PRIORITY}, at most {MAX_PRIORITY})")
+                      help=f"realtime mode: SCHED_FIFO priority P of the control path (plant, estimator, "
+                      f"trajectory generator, controllers, supervisor); the recorder P-10, the drawing "
+                      f"normal; 0: normal scheduling (default {DEFAULT_RT_PRIORITY}, at most {MAX_PRIORITY})")
     cell.add_argument("--pipeline-periods", type=argparse_type(PIPELINE_PERIODS), metavar="D",
                       help="pipeline depth d: the command answering sample k is applied at tick k + d "
                       "(default: the scenario's pipeline_periods, 1)")

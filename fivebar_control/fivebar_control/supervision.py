@@ -8,6 +8,11 @@ restarts ends the run with :class:`NodeFailure`.
 
 Signals: every child starts with SIGINT and SIGTERM ignored, so a signal that arrives while it is still
 importing cannot end it with a traceback; ``run_nodes`` then installs its own handlers (a stop flag).
+A child never outlives its cell: it asks the kernel for SIGTERM when the cell dies (PR_SET_PDEATHSIG),
+and ``run_nodes`` stops at once if the cell (``CELL_PID_VARIABLE``) was gone before its handlers were
+in place. Without that, a cell killed with SIGKILL left its nodes running at SCHED_FIFO, and Fast DDS's
+writer threads in them spun at 90 % of a CPU each on the dead peers (measured: two orphans starved this
+2-core machine, load average 65).
 :meth:`ProcessSupervisor.stop` therefore repeats SIGINT until the process exits (or kills it at the
 deadline). The cell stops the plant first (no new samples), then the recorder while every other writer
 is still there to deliver what it sent (reliable QoS resends from the writer), then the rest.
@@ -15,15 +20,20 @@ is still there to deliver what it sent (reliable QoS resends from the writer), t
 from __future__ import annotations
 
 import dataclasses
+import os
 import signal
 import subprocess
 import sys
 import time
 from typing import Callable
 
-#: Prefix of a child's ``python -c`` code: signals ignored until run_nodes takes them over.
-_IGNORE_SIGNALS = "import signal; signal.signal(signal.SIGINT, signal.SIG_IGN); " \
-                  "signal.signal(signal.SIGTERM, signal.SIG_IGN); "
+from fivebar_msgs_py.realtime import CELL_PID_VARIABLE
+
+#: Prefix of a child's ``python -c`` code: signals ignored until run_nodes takes them over, and SIGTERM
+#: from the kernel when the parent dies (prctl PR_SET_PDEATHSIG = 1; Linux).
+_BOOTSTRAP = "import signal; signal.signal(signal.SIGINT, signal.SIG_IGN); " \
+             "signal.signal(signal.SIGTERM, signal.SIG_IGN); " \
+             "import ctypes; ctypes.CDLL(None).prctl(1, int(signal.SIGTERM)); "
 
 
 #: Exit code of run_nodes for a refused parameter: a restart would be refused the same way.
@@ -36,7 +46,7 @@ class NodeFailure(RuntimeError):
 
 def node_command(module: str, function: str, ros_args: list[str]) -> list[str]:
     """The command line of one node process: ``function`` of ``module`` as its main."""
-    code = f"{_IGNORE_SIGNALS}import sys; from {module} import {function} as main; sys.exit(main())"
+    code = f"{_BOOTSTRAP}import sys; from {module} import {function} as main; sys.exit(main())"
     return [sys.executable, "-c", code, "--ros-args", *ros_args]
 
 
@@ -73,7 +83,9 @@ class ProcessSupervisor:
             self._spawn(name)
 
     def _spawn(self, name: str) -> None:
-        self.procs[name] = subprocess.Popen(self.commands[name], env=self.env)
+        # spawned from the thread that supervises (PR_SET_PDEATHSIG fires when the spawning thread ends)
+        env = {**self.env, CELL_PID_VARIABLE: str(os.getpid())}
+        self.procs[name] = subprocess.Popen(self.commands[name], env=env)
 
     def poll(self) -> None:
         """Handle exits and due restarts; raises NodeFailure for a death the run cannot survive."""

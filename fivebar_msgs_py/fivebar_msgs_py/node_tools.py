@@ -27,7 +27,7 @@ from rclpy.subscription import Subscription
 
 from . import layout, qos
 from .intra_process import BusSubscription, bus_for, bus_of
-from .realtime import MAX_PRIORITY, SchedulingError, apply_scheduling, request_from_ros_args
+from .realtime import MAX_PRIORITY, SchedulingError, apply_scheduling, cell_gone, request_from_ros_args
 from .rules import Rule
 from .yamlfile import YamlInputError, parse_yaml
 
@@ -356,6 +356,9 @@ def run_nodes(factories: Iterable[Callable[[], Node]], args: list[str] | None = 
         print(exc, file=sys.stderr)
         return 2
     with StopRequest(then_ignore=True) as stop:
+        if cell_gone():         # the cell's SIGTERM (PR_SET_PDEATHSIG) came while signals were ignored
+            print("the cell that started this node is gone: not starting", file=sys.stderr)
+            return 0
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
         context = rclpy.get_default_context()
         nodes = []

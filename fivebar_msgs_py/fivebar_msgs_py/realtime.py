@@ -29,6 +29,18 @@ PARAMETER_NAMES = ("realtime_priority", "realtime_lock_memory", "realtime_cpus")
 _MCL_CURRENT, _MCL_FUTURE = 1, 2
 
 
+#: Set by the cell for the node processes it starts: its pid. A node whose parent is no longer that
+#: process (the cell died before the node's signal handlers were installed) stops at once: a node
+#: left running at SCHED_FIFO without its cell only takes CPU from the machine.
+CELL_PID_VARIABLE = "FIVEBAR_CELL_PID"
+
+
+def cell_gone() -> bool:
+    """True in a node process started by a cell that is no longer its parent (the cell died)."""
+    pid = os.environ.get(CELL_PID_VARIABLE, "")
+    return pid.isdigit() and os.getppid() != int(pid)
+
+
 class SchedulingError(ValueError):
     """A scheduling request that is not valid (the message names the parameter and the rule)."""
 
