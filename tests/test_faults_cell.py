@@ -93,12 +93,14 @@ def zero_torque_runs(applied: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(edges[::2], edges[1::2] - 1))
 
 
-# Known and open (issue 9): after a killed CTC is restarted across processes in real time, the watchdog
-# sometimes does not clear within the run (passed 2 of 4 runs, then 2 of 3 with one SCHED_FIFO priority
-# for the control path: that layout is CPU-bound on 2 cores, docs/realtime.md); the stalled supervisor
-# recovers.
-KILLED_CTC_RECOVERY = pytest.mark.xfail(reason="restarted CTC: the watchdog does not always clear in real time "
-                                        "across processes (open, issue 9)", strict=False)
+# Known and open (issue 9), upstream: after a SIGKILLed CTC is restarted across processes, the new CTC is
+# matched but often receives no sample (Fast DDS 2.14's shared-memory transport after a killed
+# participant; rmw_fastrtps adds that transport whenever discovery is LOCALHOST). Reproduced without the
+# cell by bench/dds_kill_restart.py: 6 of 12 restarted subscribers received after SIGKILL, 12 of 12 after
+# SIGTERM, 8 of 8 over UDP alone. Today 4 of 11 runs of this case passed; once the plant itself blocked
+# for good inside a Fast DDS write. The stalled supervisor (SIGSTOP, no death) recovers every time.
+KILLED_CTC_RECOVERY = pytest.mark.xfail(reason="restarted CTC often receives nothing after a SIGKILL: Fast DDS "
+                                        "shared memory (bench/dds_kill_restart.py; open, issue 9)", strict=False)
 
 
 @pytest.mark.parametrize("fault_kind", [pytest.param("kill-ctc", marks=KILLED_CTC_RECOVERY),

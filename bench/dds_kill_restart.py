@@ -1,0 +1,131 @@
+"""Does a subscriber restarted after SIGKILL receive again? Fast DDS alone, no cell (issue 9).
+
+    .venv/bin/python bench/dds_kill_restart.py [--trials 10] [--udp-only] [--no-kill]
+
+A publisher process sends a reliable 1 kHz stream (the cell's per-period QoS: reliable, keep last
+2000); a subscriber process receives it for 2 s and is killed with SIGKILL; a new subscriber process
+starts and counts what it receives in 3 s; the publisher's main thread CPU time over those 3 s tells
+whether the publisher itself stalled. Printed per trial and in all: restarts that received, publisher
+stalls. With ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST (the cell's setting) rmw_fastrtps always adds a
+shared-memory transport (rmw_fastrtps_shared_cpp/src/participant.cpp, jazzy); ``--udp-only`` runs the
+same trials with discovery SYSTEM_DEFAULT and a profile of UDPv4 on 127.0.0.1 alone, for comparison.
+
+Measured here (2026-12-13, Fast DDS 2.14, --trials 12 unless said): LOCALHOST, previous subscriber
+killed: 6 of 12 restarted subscribers received (other runs: 4 of 6, 8 of 8, 5 of 8), the others got
+nothing in 3 s; the control ``--no-kill`` (the previous subscriber ends on SIGTERM and closes its
+shared-memory port): 12 of 12; ``--udp-only`` with SIGKILL: 8 of 8 and 5 of 6. So the shared-memory
+transport after a SIGKILLed participant is what loses the restarted reader: the killed-CTC recovery
+of the per-node cell (tests/test_faults_cell.py, xfail), where the restarted controller is matched but
+gets no samples, and where once a surviving writer (the plant) blocked for good inside Fast DDS
+(DataWriterHistory::remove_min_change waiting on the flow controller's mutex). Upstream:
+eProsima/Fast-DDS issues 5053 and 5469, PR 4728 (zombie shared-memory ports).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from fivebar_msgs_py.dds import PROFILE
+
+PUBLISHER = """
+import time, rclpy
+from std_msgs.msg import Float64MultiArray
+from fivebar_msgs_py import qos
+rclpy.init(); node = rclpy.create_node('kill_restart_publisher')
+pub = node.create_publisher(Float64MultiArray, 'kill_restart_stream', qos.STREAM_PUBLISHER)
+msg, t = Float64MultiArray(data=[0.0] * 8), time.monotonic()
+t_end = t + float(__import__('sys').argv[1])
+while t < t_end:
+    t += 1e-3
+    time.sleep(max(0.0, t - time.monotonic()))
+    pub.publish(msg)
+"""
+SUBSCRIBER = """
+import sys, time, rclpy
+from std_msgs.msg import Float64MultiArray
+from fivebar_msgs_py import qos
+rclpy.init(); node = rclpy.create_node('kill_restart_subscriber')
+count = [0]
+node.create_subscription(Float64MultiArray, 'kill_restart_stream', lambda m: count.__setitem__(0, count[0] + 1), qos.STREAM)
+t_end = time.monotonic() + float(sys.argv[1])
+while time.monotonic() < t_end:
+    rclpy.spin_once(node, timeout_sec=0.05)
+print(count[0], flush=True)
+"""
+UDP_ONLY = """<?xml version="1.0" encoding="UTF-8"?>
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles"><profiles>
+  <transport_descriptors><transport_descriptor><transport_id>udp_lo</transport_id><type>UDPv4</type>
+    <interfaceWhiteList><address>127.0.0.1</address></interfaceWhiteList></transport_descriptor></transport_descriptors>
+  <participant profile_name="udp_lo" is_default_profile="true"><rtps>
+    <userTransports><transport_id>udp_lo</transport_id></userTransports>
+    <useBuiltinTransports>false</useBuiltinTransports>
+    <builtin><initialPeersList><locator><udpv4><address>127.0.0.1</address></udpv4></locator></initialPeersList>
+      <metatrafficUnicastLocatorList><locator><udpv4><address>127.0.0.1</address></udpv4></locator></metatrafficUnicastLocatorList></builtin>
+  </rtps></participant></profiles></dds>
+"""
+RECEIVE_S = 3.0
+RECEIVED_S = 0.1          # a restarted subscriber "received" when it got this much of the stream
+PERIOD_S = 1e-3
+
+
+def main_thread_cpu_s(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--trials", type=int, default=10)
+    ap.add_argument("--udp-only", action="store_true", help="discovery SYSTEM_DEFAULT, UDPv4 on 127.0.0.1 only")
+    ap.add_argument("--no-kill", action="store_true",
+                    help="control: the first subscriber ends by itself (SIGTERM) instead of SIGKILL")
+    args = ap.parse_args()
+    env = dict(os.environ, ROS_DOMAIN_ID=os.environ.get("ROS_DOMAIN_ID", "69"))
+    with tempfile.TemporaryDirectory() as tmp:
+        if args.udp_only:
+            profile = Path(tmp) / "udp_only.xml"
+            profile.write_text(UDP_ONLY)
+            env.update(ROS_AUTOMATIC_DISCOVERY_RANGE="SYSTEM_DEFAULT", FASTRTPS_DEFAULT_PROFILES_FILE=str(profile),
+                       FASTDDS_DEFAULT_PROFILES_FILE=str(profile))
+        else:
+            env.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", FASTRTPS_DEFAULT_PROFILES_FILE=str(PROFILE),
+                       FASTDDS_DEFAULT_PROFILES_FILE=str(PROFILE))
+        length_s = args.trials * (RECEIVE_S + 5.0) + 10.0
+        publisher = subprocess.Popen([sys.executable, "-c", PUBLISHER, str(length_s)], env=env)
+        received = stalls = 0
+        try:
+            for trial in range(args.trials):
+                victim = subprocess.Popen([sys.executable, "-c", SUBSCRIBER, "60"], env=env, stdout=subprocess.DEVNULL)
+                time.sleep(2.0)
+                victim.send_signal(signal.SIGTERM if args.no_kill else signal.SIGKILL)
+                victim.wait()
+                time.sleep(0.5 if args.no_kill else 0.0)
+                cpu0 = main_thread_cpu_s(publisher.pid)
+                restarted = subprocess.run([sys.executable, "-c", SUBSCRIBER, str(RECEIVE_S)], env=env,
+                                           capture_output=True, text=True, timeout=60)
+                cpu = main_thread_cpu_s(publisher.pid) - cpu0
+                got = int(restarted.stdout.strip() or 0)
+                # the restart's own start-up (imports, discovery) takes part of the window: 0.1 s of samples counts
+                ok = got >= RECEIVED_S / PERIOD_S
+                stalled = cpu < 0.01
+                received += ok
+                stalls += stalled
+                print(f"trial {trial}: restarted subscriber received {got} samples in {RECEIVE_S:g} s; "
+                      f"publisher main thread {cpu * 1e3:.0f} ms CPU{' (stalled)' if stalled else ''}", flush=True)
+        finally:
+            publisher.kill()
+            publisher.wait()
+    mode = ("UDPv4 on 127.0.0.1 only" if args.udp_only else "LOCALHOST: shared memory + UDP") + \
+        (", previous subscriber interrupted (control)" if args.no_kill else ", previous subscriber killed")
+    print(f"{mode}: {received} of {args.trials} restarted subscribers received; publisher stalled in {stalls}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
