@@ -97,7 +97,7 @@ def zero_torque_runs(applied: np.ndarray) -> list[tuple[int, int]]:
 # matched but often receives no sample (Fast DDS 2.14's shared-memory transport after a killed
 # participant; rmw_fastrtps adds that transport whenever discovery is LOCALHOST). Reproduced without the
 # cell by bench/dds_kill_restart.py: 6 of 12 restarted subscribers received after SIGKILL, 12 of 12 after
-# SIGTERM, 8 of 8 over UDP alone. Today 4 of 11 runs of this case passed; once the plant itself blocked
+# SIGTERM, 8 of 8 over UDP alone. Today 3 of 9 runs of this case passed; once the plant itself blocked
 # for good inside a Fast DDS write. The stalled supervisor (SIGSTOP, no death) recovers every time.
 KILLED_CTC_RECOVERY = pytest.mark.xfail(reason="restarted CTC often receives nothing after a SIGKILL: Fast DDS "
                                         "shared memory (bench/dds_kill_restart.py; open, issue 9)", strict=False)
