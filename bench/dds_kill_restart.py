@@ -13,8 +13,10 @@ same trials with discovery SYSTEM_DEFAULT and a profile of UDPv4 on 127.0.0.1 al
 Measured here (2026-12-13, Fast DDS 2.14, --trials 12 unless said): LOCALHOST, previous subscriber
 killed: 6 of 12 restarted subscribers received (other runs: 4 of 6, 8 of 8, 5 of 8), the others got
 nothing in 3 s; the control ``--no-kill`` (the previous subscriber ends on SIGTERM and closes its
-shared-memory port): 12 of 12; ``--udp-only`` with SIGKILL: 8 of 8 and 5 of 6. So the shared-memory
-transport after a SIGKILLed participant is what loses the restarted reader: the killed-CTC recovery
+shared-memory port): 12 of 12; ``--udp-only`` with SIGKILL: 8 of 8 and 5 of 6; ``--restart-delay 3.5``
+with SIGKILL: 8 of 8, with Fast DDS's 20 s participant lease as with a 3 s one (so the restart need not
+wait for the dead participant to be dropped, only a few seconds: fivebar_control.cell.MIN_RESTART_DELAY_S).
+So the shared-memory transport right after a SIGKILLed participant is what loses the restarted reader: the killed-CTC recovery
 of the per-node cell (tests/test_faults_cell.py, xfail), where the restarted controller is matched but
 gets no samples, and where once a surviving writer (the plant) blocked for good inside Fast DDS
 (DataWriterHistory::remove_min_change waiting on the flow controller's mutex). Upstream:
@@ -85,6 +87,8 @@ def main() -> int:
     ap.add_argument("--udp-only", action="store_true", help="discovery SYSTEM_DEFAULT, UDPv4 on 127.0.0.1 only")
     ap.add_argument("--no-kill", action="store_true",
                     help="control: the first subscriber ends by itself (SIGTERM) instead of SIGKILL")
+    ap.add_argument("--restart-delay", type=float, default=0.0, help="seconds between the end and the restart")
+    ap.add_argument("--profile", default=None, help="Fast DDS profile (default: the cell's)")
     args = ap.parse_args()
     env = dict(os.environ, ROS_DOMAIN_ID=os.environ.get("ROS_DOMAIN_ID", "69"))
     with tempfile.TemporaryDirectory() as tmp:
@@ -94,9 +98,10 @@ def main() -> int:
             env.update(ROS_AUTOMATIC_DISCOVERY_RANGE="SYSTEM_DEFAULT", FASTRTPS_DEFAULT_PROFILES_FILE=str(profile),
                        FASTDDS_DEFAULT_PROFILES_FILE=str(profile))
         else:
-            env.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", FASTRTPS_DEFAULT_PROFILES_FILE=str(PROFILE),
-                       FASTDDS_DEFAULT_PROFILES_FILE=str(PROFILE))
-        length_s = args.trials * (RECEIVE_S + 5.0) + 10.0
+            profile = args.profile or str(PROFILE)
+            env.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", FASTRTPS_DEFAULT_PROFILES_FILE=profile,
+                       FASTDDS_DEFAULT_PROFILES_FILE=profile)
+        length_s = args.trials * (RECEIVE_S + 5.0 + args.restart_delay) + 10.0
         publisher = subprocess.Popen([sys.executable, "-c", PUBLISHER, str(length_s)], env=env)
         received = stalls = 0
         try:
@@ -105,7 +110,7 @@ def main() -> int:
                 time.sleep(2.0)
                 victim.send_signal(signal.SIGTERM if args.no_kill else signal.SIGKILL)
                 victim.wait()
-                time.sleep(0.5 if args.no_kill else 0.0)
+                time.sleep(args.restart_delay)
                 cpu0 = main_thread_cpu_s(publisher.pid)
                 restarted = subprocess.run([sys.executable, "-c", SUBSCRIBER, str(RECEIVE_S)], env=env,
                                            capture_output=True, text=True, timeout=60)

@@ -58,6 +58,12 @@ OUT_OF_PROCESS_WATCHERS = ("mechanism_publisher", "recorder")
 #: Nodes a --processes cell restarts when they die (the plant's watchdog holds the robot meanwhile);
 #: a new plant would restart the physics and a new recorder would refuse the existing bag.
 RESTARTABLE = ("trajectory_generator", "ctc_controller", "vc_controller", "supervisor")
+#: Nodes with a file to finalise when their cell dies: they get SIGTERM, the others SIGKILL (supervision).
+FINALISING_NODES = ("recorder",)
+#: A dead node is restarted no sooner than this after its death [s] (ProcessSupervisor): a subscriber
+#: restarted at once after a SIGKILL is matched but receives nothing over Fast DDS shared memory in about
+#: half the trials, 3.5 s later in every trial (bench/dds_kill_restart.py: 6 of 12 at 0 s, 8 of 8 at 3.5 s).
+MIN_RESTART_DELAY_S = 3.5
 #: What happened to the run itself, in its summary: the signal that ended it early, node restarts.
 RUN_EVENTS = ("interrupted_by", "supervision")
 STATE_SUBSCRIBERS = 5  # trajectory_generator, ctc, vc, supervisor, recorder
@@ -301,10 +307,12 @@ def node_processes(scenario: Scenario, params: dict[str, dict], names, restartab
             params_file = Path(f.name)
         write_parameter_file({n: params[n] for n in names}, params_file)
         nodes = cell_nodes(scenario)
-        commands = {n: node_command(nodes[n][0], nodes[n][2], ["-r", f"__node:={n}", "--params-file", str(params_file)])
+        commands = {n: node_command(nodes[n][0], nodes[n][2], ["-r", f"__node:={n}", "--params-file", str(params_file)],
+                                    finalises=n in FINALISING_NODES)
                     for n in names}
     try:
-        yield ProcessSupervisor(commands, ros_environment(), restartable=restartable)
+        yield ProcessSupervisor(commands, ros_environment(), restartable=restartable,
+                                min_restart_delay_s=MIN_RESTART_DELAY_S)
     finally:
         if params_file is not None:
             params_file.unlink(missing_ok=True)

@@ -1,18 +1,23 @@
 """Supervision of a cell run as one process per node, like launch's ``respawn`` (ROS-free).
 
 A node process that dies is restarted after a back-off (``backoff_s`` doubling per restart, at most
-``max_restarts`` per node) when it is one of the ``restartable`` nodes; meanwhile the plant goes on and
+``max_restarts`` per node; never sooner than ``min_restart_delay_s``: a node restarted at once after
+a SIGKILL is often matched but receives nothing, bench/dds_kill_restart.py) when it is one of the
+``restartable`` nodes; meanwhile the plant goes on and
 its watchdog brings the torque to zero. A node that may not be restarted (the plant: a new one would
 restart the physics; the recorder: a new one would refuse the existing bag) or that has used up its
 restarts ends the run with :class:`NodeFailure`.
 
 Signals: every child starts with SIGINT and SIGTERM ignored, so a signal that arrives while it is still
 importing cannot end it with a traceback; ``run_nodes`` then installs its own handlers (a stop flag).
-A child never outlives its cell: it asks the kernel for SIGTERM when the cell dies (PR_SET_PDEATHSIG),
-and ``run_nodes`` stops at once if the cell (``CELL_PID_VARIABLE``) was gone before its handlers were
-in place. Without that, a cell killed with SIGKILL left its nodes running at SCHED_FIFO, and Fast DDS's
-writer threads in them spun at 90 % of a CPU each on the dead peers (measured: two orphans starved this
-2-core machine, load average 65).
+A child never outlives its cell: it asks the kernel for a signal when the cell dies (PR_SET_PDEATHSIG):
+SIGTERM for a node that has a file to finalise (the recorder: its handler ends it cleanly), SIGKILL for
+the others, which hold nothing and may be blocked inside Fast DDS where no Python handler can run
+(measured: a plant blocked in a write held the GIL for minutes and ignored SIGTERM). ``run_nodes`` also
+stops at once if the cell (``CELL_PID_VARIABLE``) was gone before its handlers were in place. Without
+this, a cell killed with SIGKILL left its nodes running at SCHED_FIFO, and Fast DDS's writer threads in
+them spun at 90 % of a CPU each on the dead peers (measured: two orphans starved this 2-core machine,
+load average 65).
 :meth:`ProcessSupervisor.stop` therefore repeats SIGINT until the process exits (or kills it at the
 deadline). The cell stops the plant first (no new samples), then the recorder while every other writer
 is still there to deliver what it sent (reliable QoS resends from the writer), then the rest.
@@ -29,11 +34,11 @@ from typing import Callable
 
 from fivebar_msgs_py.realtime import CELL_PID_VARIABLE
 
-#: Prefix of a child's ``python -c`` code: signals ignored until run_nodes takes them over, and SIGTERM
-#: from the kernel when the parent dies (prctl PR_SET_PDEATHSIG = 1; Linux).
+#: Prefix of a child's ``python -c`` code: signals ignored until run_nodes takes them over, and the
+#: signal {death} from the kernel when the parent dies (prctl PR_SET_PDEATHSIG = 1; Linux).
 _BOOTSTRAP = "import signal; signal.signal(signal.SIGINT, signal.SIG_IGN); " \
              "signal.signal(signal.SIGTERM, signal.SIG_IGN); " \
-             "import ctypes; ctypes.CDLL(None).prctl(1, int(signal.SIGTERM)); "
+             "import ctypes; ctypes.CDLL(None).prctl(1, {death}); "
 
 
 #: Exit code of run_nodes for a refused parameter: a restart would be refused the same way.
@@ -44,9 +49,11 @@ class NodeFailure(RuntimeError):
     """A node process died and is not (or no longer) restarted."""
 
 
-def node_command(module: str, function: str, ros_args: list[str]) -> list[str]:
-    """The command line of one node process: ``function`` of ``module`` as its main."""
-    code = f"{_BOOTSTRAP}import sys; from {module} import {function} as main; sys.exit(main())"
+def node_command(module: str, function: str, ros_args: list[str], finalises: bool = False) -> list[str]:
+    """The command line of one node process: ``function`` of ``module`` as its main; ``finalises``: the
+    node has a file to finish when its cell dies (SIGTERM then, else SIGKILL)."""
+    death = int(signal.SIGTERM if finalises else signal.SIGKILL)
+    code = f"{_BOOTSTRAP.format(death=death)}import sys; from {module} import {function} as main; sys.exit(main())"
     return [sys.executable, "-c", code, "--ros-args", *ros_args]
 
 
@@ -64,12 +71,14 @@ class ProcessSupervisor:
     """Starts, watches, restarts and stops the node processes of one cell run."""
 
     def __init__(self, commands: dict[str, list[str]], env: dict[str, str], restartable=(),
-                 max_restarts: int = 3, backoff_s: float = 0.2, log: Callable[[str], None] | None = None):
+                 max_restarts: int = 3, backoff_s: float = 0.2, min_restart_delay_s: float = 0.0,
+                 log: Callable[[str], None] | None = None):
         self.commands = commands
         self.env = env
         self.restartable = frozenset(restartable)
         self.max_restarts = max_restarts
         self.backoff_s = backoff_s
+        self.min_restart_delay_s = min_restart_delay_s
         self.log = log or (lambda text: print(f"[fivebar cell] {text}", file=sys.stderr))
         self.procs: dict[str, subprocess.Popen] = {}
         self.restarts = {name: 0 for name in commands}
@@ -100,7 +109,7 @@ class ProcessSupervisor:
                     "refused its parameters" if proc.returncode == REFUSED_EXIT_CODE else \
                     f"was restarted {self.restarts[name]} times already"
                 raise NodeFailure(f"node {name} exited (code {proc.returncode}) and {why}")
-            delay = self.backoff_s * 2 ** self.restarts[name]
+            delay = max(self.backoff_s * 2 ** self.restarts[name], self.min_restart_delay_s)
             self._due[name] = now + delay
             self.log(f"node {name} exited (code {proc.returncode}); restarting it in {delay:.2f} s")
         for name, due in list(self._due.items()):

@@ -1,0 +1,57 @@
+"""ProcessSupervisor (fivebar_control.supervision, ROS-free): restarts of a dead restartable node wait
+the back-off and never less than the minimum delay (the cell's DDS lease); a node that may not be
+restarted ends the run."""
+from __future__ import annotations
+
+import sys
+import time
+
+import pytest
+
+from fivebar_control.supervision import NodeFailure, ProcessSupervisor
+
+DIES = [sys.executable, "-c", "import sys; sys.exit(1)"]
+LIVES = [sys.executable, "-c", "import time; time.sleep(30)"]
+
+
+def poll_until(procs: ProcessSupervisor, done, timeout_s: float = 20.0) -> None:
+    t_end = time.monotonic() + timeout_s
+    while not done() and time.monotonic() < t_end:
+        procs.poll()
+        time.sleep(0.01)
+
+
+def test_supervision_restart_waits_for_the_minimum_delay():
+    procs = ProcessSupervisor({"dies": DIES}, env={}, restartable=("dies",), max_restarts=1, backoff_s=0.01,
+                              min_restart_delay_s=0.6, log=lambda text: None)
+    procs.start()
+    try:
+        poll_until(procs, lambda: procs.restarts["dies"] == 1)
+        first = procs.exits[0]
+        assert first.restarted_after_s is not None and first.restarted_after_s >= 0.6
+        with pytest.raises(NodeFailure, match="restarted 1 times already"):
+            poll_until(procs, lambda: False, timeout_s=5.0)
+    finally:
+        procs.stop()
+
+
+def test_supervision_restart_follows_the_backoff_when_it_is_longer():
+    procs = ProcessSupervisor({"dies": DIES}, env={}, restartable=("dies",), max_restarts=1, backoff_s=0.8,
+                              min_restart_delay_s=0.1, log=lambda text: None)
+    procs.start()
+    try:
+        poll_until(procs, lambda: procs.restarts["dies"] == 1)
+        assert procs.exits[0].restarted_after_s >= 0.8
+    finally:
+        procs.stop()
+
+
+def test_supervision_a_node_that_may_not_be_restarted_ends_the_run():
+    procs = ProcessSupervisor({"plant": DIES, "other": LIVES}, env={}, restartable=("other",), log=lambda text: None)
+    procs.start()
+    try:
+        with pytest.raises(NodeFailure, match="node plant exited .* may not be restarted"):
+            poll_until(procs, lambda: False, timeout_s=10.0)
+    finally:
+        procs.stop(grace_s=1.0)
+    assert procs.procs["other"].poll() is not None
