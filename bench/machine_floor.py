@@ -5,9 +5,9 @@
 A loop with no ROS and no work wakes at the real-time plant's poll points (a quarter period,
 ``fivebar_sim.loop.REALTIME_POLLS_PER_PERIOD``) on absolute deadlines, at the given SCHED_FIFO priority
 with its memory locked. With pipeline depth d, period k counts as met when the loop woke between its
-tick and half a period before its deadline (tick k + d): a chain that answers in half a period would
-have met it. A period in which the machine did not run the loop then (the hypervisor took the CPU, an
-interrupt storm, a higher priority) is lost to every chain. The same loop in C (compiled with the machine's ``cc`` when there is one) separates the
+tick and its deadline (tick k + d): a chain that answered at once would have met it, so the fraction is
+an upper bound for every chain on this machine. A period in which the machine did not run the loop at
+all (the hypervisor took the CPU, an interrupt storm, a higher priority) is lost to every chain. The same loop in C (compiled with the machine's ``cc`` when there is one) separates the
 interpreter from the machine. Also printed: the longest gap between two wake-ups and the steal time
 the kernel counted during the run (/proc/stat: time the hypervisor ran something else).
 """
@@ -28,7 +28,7 @@ from fivebar_msgs_py.realtime import SchedulingRequest, apply_scheduling
 from fivebar_sim.loop import REALTIME_POLLS_PER_PERIOD
 
 PERIOD_S = 1e-3
-ANSWER_PERIODS = 0.5      # the chain's answer time the floor leaves before each deadline [periods]
+ANSWER_PERIODS = 0.0      # the chain's answer time the floor leaves before each deadline [periods]: none
 C_SOURCE = Path(__file__).with_name("machine_floor.c")
 
 

@@ -93,14 +93,17 @@ def zero_torque_runs(applied: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(edges[::2], edges[1::2] - 1))
 
 
-# Known and open (issue 9), upstream: after a SIGKILLed CTC is restarted across processes, the new CTC is
-# matched but often receives no sample (Fast DDS 2.14's shared-memory transport after a killed
-# participant; rmw_fastrtps adds that transport whenever discovery is LOCALHOST). Reproduced without the
-# cell by bench/dds_kill_restart.py: 6 of 12 restarted subscribers received after SIGKILL, 12 of 12 after
-# SIGTERM, 8 of 8 over UDP alone. Today 3 of 9 runs of this case passed; once the plant itself blocked
-# for good inside a Fast DDS write. The stalled supervisor (SIGSTOP, no death) recovers every time.
-KILLED_CTC_RECOVERY = pytest.mark.xfail(reason="restarted CTC often receives nothing after a SIGKILL: Fast DDS "
-                                        "shared memory (bench/dds_kill_restart.py; open, issue 9)", strict=False)
+# Known and open (issue 9): after a SIGKILL, a CTC restarted at once was matched but often received no
+# sample (Fast DDS 2.14's shared memory right after a killed participant; rmw_fastrtps adds that
+# transport whenever discovery is LOCALHOST). Reproduced without the cell by bench/dds_kill_restart.py:
+# 6 of 12 restarted subscribers received at once after SIGKILL, 8 of 8 after 3.5 s, 12 of 12 after
+# SIGTERM. With the cell's 3.5 s restart delay (cell.MIN_RESTART_DELAY_S) the restarted CTC answered
+# again in 2 of 3 runs; what still fails is the CPU-bound per-node real-time layout on 2 cores: the
+# watchdog's wait measured from the bag over its bound (45 periods) once, the recorder not stopping
+# within 3 s once. Before the delay 3 of 9 runs passed, once with the plant blocked for good inside a
+# Fast DDS write. The stalled supervisor (SIGSTOP, no death) recovers.
+KILLED_CTC_RECOVERY = pytest.mark.xfail(reason="killed CTC across processes in real time: CPU-bound layout, "
+                                        "Fast DDS shared memory after SIGKILL (open, issue 9)", strict=False)
 
 
 @pytest.mark.parametrize("fault_kind", [pytest.param("kill-ctc", marks=KILLED_CTC_RECOVERY),
