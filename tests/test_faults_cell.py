@@ -98,9 +98,9 @@ def zero_torque_runs(applied: np.ndarray) -> list[tuple[int, int]]:
 # transport whenever discovery is LOCALHOST). Reproduced without the cell by bench/dds_kill_restart.py:
 # 6 of 12 restarted subscribers received at once after SIGKILL, 8 of 8 after 3.5 s, 12 of 12 after
 # SIGTERM. With the cell's 3.5 s restart delay (cell.MIN_RESTART_DELAY_S) the restarted CTC answered
-# again in 2 of 3 runs; what still fails is the CPU-bound per-node real-time layout on 2 cores: the
-# watchdog's wait measured from the bag over its bound (45 periods) once, the recorder not stopping
-# within 3 s once. Before the delay 3 of 9 runs passed, once with the plant blocked for good inside a
+# again in 2 of 3 runs (the third never answered, and the watchdog's wait measured from the bag was over
+# its bound, 45 periods); one of the two failed anyway: the recorder did not stop within 3 s (the
+# per-node real-time layout is CPU-bound on 2 cores). Before the delay 3 of 9 runs passed, once with the plant blocked for good inside a
 # Fast DDS write. The stalled supervisor (SIGSTOP, no death) recovers.
 KILLED_CTC_RECOVERY = pytest.mark.xfail(reason="killed CTC across processes in real time: CPU-bound layout, "
                                         "Fast DDS shared memory after SIGKILL (open, issue 9)", strict=False)
