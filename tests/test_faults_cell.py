@@ -97,10 +97,10 @@ def zero_torque_runs(applied: np.ndarray) -> list[tuple[int, int]]:
 # sample (Fast DDS 2.14's shared memory right after a killed participant; rmw_fastrtps adds that
 # transport whenever discovery is LOCALHOST). Reproduced without the cell by bench/dds_kill_restart.py:
 # 6 of 12 restarted subscribers received at once after SIGKILL, 8 of 8 after 3.5 s, 12 of 12 after
-# SIGTERM. With the cell's 3.5 s restart delay (cell.MIN_RESTART_DELAY_S) the restarted CTC answered
-# again in 2 of 3 runs (the third never answered, and the watchdog's wait measured from the bag was over
-# its bound, 45 periods); one of the two failed anyway: the recorder did not stop within 3 s (the
-# per-node real-time layout is CPU-bound on 2 cores). Before the delay 3 of 9 runs passed, once with the plant blocked for good inside a
+# SIGTERM. With the cell's 3.5 s restart delay (cell.MIN_RESTART_DELAY_S) 3 of 6 runs passed (3 of 9
+# before it); the failures: a restarted CTC that never answered, the watchdog's wait measured from the
+# bag over its bound (45, 53 periods), a recorder that did not stop within 3 s (the per-node real-time
+# layout is CPU-bound on 2 cores). Before the delay 3 of 9 runs passed, once with the plant blocked for good inside a
 # Fast DDS write. The stalled supervisor (SIGSTOP, no death) recovers.
 KILLED_CTC_RECOVERY = pytest.mark.xfail(reason="killed CTC across processes in real time: CPU-bound layout, "
                                         "Fast DDS shared memory after SIGKILL (open, issue 9)", strict=False)
