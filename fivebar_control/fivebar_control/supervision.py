@@ -10,6 +10,10 @@ restarts ends the run with :class:`NodeFailure`.
 
 Signals: every child starts with SIGINT and SIGTERM ignored, so a signal that arrives while it is still
 importing cannot end it with a traceback; ``run_nodes`` then installs its own handlers (a stop flag).
+:meth:`ProcessSupervisor.stop` therefore repeats SIGINT until the process exits (or kills it at the
+deadline). The cell stops the plant first (no new samples), then the recorder while every other writer
+is still there to deliver what it sent (reliable QoS resends from the writer), then the rest.
+
 A child never outlives its cell: it asks the kernel for a signal when the cell dies (PR_SET_PDEATHSIG):
 SIGTERM for a node that has a file to finalise (the recorder: its handler ends it cleanly), SIGKILL for
 the others, which hold nothing and may be blocked inside Fast DDS where no Python handler can run
@@ -18,9 +22,6 @@ stops at once if the cell (``CELL_PID_VARIABLE``) was gone before its handlers w
 this, a cell killed with SIGKILL left its nodes running at SCHED_FIFO, and Fast DDS's writer threads in
 them spun at 90 % of a CPU each on the dead peers (measured: two orphans starved this 2-core machine,
 load average 65).
-:meth:`ProcessSupervisor.stop` therefore repeats SIGINT until the process exits (or kills it at the
-deadline). The cell stops the plant first (no new samples), then the recorder while every other writer
-is still there to deliver what it sent (reliable QoS resends from the writer), then the rest.
 """
 from __future__ import annotations
 
