@@ -21,27 +21,18 @@ def poll_until(procs: ProcessSupervisor, done, timeout_s: float = 20.0) -> None:
         time.sleep(0.01)
 
 
-def test_supervision_restart_waits_for_the_minimum_delay():
-    procs = ProcessSupervisor({"dies": DIES}, env={}, restartable=("dies",), max_restarts=1, backoff_s=0.01,
-                              min_restart_delay_s=0.6, log=lambda text: None)
+@pytest.mark.parametrize("backoff_s, min_restart_delay_s", [(0.01, 0.6), (0.8, 0.1)],
+                         ids=["minimum-delay-longer", "backoff-longer"])
+def test_supervision_restart_waits_for_the_backoff_and_the_minimum_delay(backoff_s, min_restart_delay_s):
+    procs = ProcessSupervisor({"dies": DIES}, env={}, restartable=("dies",), max_restarts=1, backoff_s=backoff_s,
+                              min_restart_delay_s=min_restart_delay_s, log=lambda text: None)
     procs.start()
     try:
         poll_until(procs, lambda: procs.restarts["dies"] == 1)
         first = procs.exits[0]
-        assert first.restarted_after_s is not None and first.restarted_after_s >= 0.6
+        assert first.restarted_after_s is not None and first.restarted_after_s >= max(backoff_s, min_restart_delay_s)
         with pytest.raises(NodeFailure, match="restarted 1 times already"):
             poll_until(procs, lambda: False, timeout_s=5.0)
-    finally:
-        procs.stop()
-
-
-def test_supervision_restart_follows_the_backoff_when_it_is_longer():
-    procs = ProcessSupervisor({"dies": DIES}, env={}, restartable=("dies",), max_restarts=1, backoff_s=0.8,
-                              min_restart_delay_s=0.1, log=lambda text: None)
-    procs.start()
-    try:
-        poll_until(procs, lambda: procs.restarts["dies"] == 1)
-        assert procs.exits[0].restarted_after_s >= 0.8
     finally:
         procs.stop()
 

@@ -75,7 +75,9 @@ class ProcessSupervisor:
                  max_restarts: int = 3, backoff_s: float = 0.2, min_restart_delay_s: float = 0.0,
                  log: Callable[[str], None] | None = None):
         self.commands = commands
-        self.env = env
+        # the children know their cell (realtime.cell_gone); spawned from the thread that supervises
+        # (PR_SET_PDEATHSIG fires when the spawning thread ends)
+        self.env = {**env, CELL_PID_VARIABLE: str(os.getpid())}
         self.restartable = frozenset(restartable)
         self.max_restarts = max_restarts
         self.backoff_s = backoff_s
@@ -93,9 +95,7 @@ class ProcessSupervisor:
             self._spawn(name)
 
     def _spawn(self, name: str) -> None:
-        # spawned from the thread that supervises (PR_SET_PDEATHSIG fires when the spawning thread ends)
-        env = {**self.env, CELL_PID_VARIABLE: str(os.getpid())}
-        self.procs[name] = subprocess.Popen(self.commands[name], env=env)
+        self.procs[name] = subprocess.Popen(self.commands[name], env=self.env)
 
     def poll(self) -> None:
         """Handle exits and due restarts; raises NodeFailure for a death the run cannot survive."""
