@@ -12,7 +12,6 @@
   <exec_depend>fivebar_msgs_py</exec_depend>
   <exec_depend>fivebar_sim</exec_depend>
   <exec_depend>rclpy</exec_depend>
-  <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>

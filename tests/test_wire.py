@@ -3,6 +3,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -226,3 +228,46 @@ def test_imu_encodes_as_rclpy_serializes_the_typed_message(stamp):
         assert list(getattr(back, field)) == list(getattr(want, field)), field
     assert back.header.frame_id == layout.IMU_FRAME and back.orientation_covariance[0] == -1.0
     assert wire.decode_imu(data) == (layout.array_stamp(stamp), rate, accel)
+
+
+def _typed_marker(d: "wire.MarkerData", stamp_ns: int, frame_id: str):
+    from geometry_msgs.msg import Point
+    from std_msgs.msg import ColorRGBA
+    from visualization_msgs.msg import Marker
+    m = Marker(ns=d.ns, id=d.id, type=d.type, action=d.action)
+    m.header.stamp = convert.ns_to_time(stamp_ns)
+    m.header.frame_id = frame_id
+    m.pose.position.x, m.pose.position.y = d.position
+    m.pose.orientation.w = 1.0
+    m.scale.x, m.scale.y, m.scale.z = d.scale
+    m.color = ColorRGBA(r=d.colour[0], g=d.colour[1], b=d.colour[2], a=d.colour[3])
+    pts = np.frombuffer(d.points, "<f8").reshape(-1, 3)
+    m.points = [Point(x=float(x), y=float(y), z=float(z)) for x, y, z in pts]
+    m.colors = [ColorRGBA(r=float(r), g=float(g), b=float(b), a=float(a))
+                for r, g, b, a in np.frombuffer(d.colours, "<f4").reshape(-1, 4)]
+    return m
+
+
+_floats = st.floats(-1e3, 1e3, allow_nan=False)
+_names = st.text(st.characters(blacklist_characters="\x00", blacklist_categories=("Cs",)), max_size=12)
+_unit = st.floats(0.0, 1.0)
+_markers = st.builds(
+    wire.MarkerData, ns=_names, type=st.integers(0, 12), action=st.sampled_from([0, 2, 3]),
+    scale=st.tuples(_floats, _floats, _floats), colour=st.tuples(_unit, _unit, _unit, _unit),
+    position=st.tuples(_floats, _floats),
+    points=st.lists(st.tuples(_floats, _floats), max_size=9).map(wire.pack_points),
+    colours=st.lists(st.tuples(_unit, _unit, _unit, _unit), max_size=5).map(wire.pack_colours),
+    id=st.integers(-2**31, 2**31 - 1))
+
+
+@settings(max_examples=200, deadline=None)
+@given(markers=st.lists(_markers, max_size=6), stamp=st.integers(0, (2**31 - 1) * 10**9), frame_id=_names)
+def test_marker_arrays_encode_as_rclpy_serializes_the_typed_message(markers, stamp, frame_id):
+    """Any sequence of markers (every alignment of the points after strings of any length): rclpy reads
+    our bytes as the typed message it would serialize itself, to the same length (padding bytes aside:
+    rclpy leaves them unset)."""
+    from visualization_msgs.msg import MarkerArray
+    data = wire.encode_marker_array(stamp, frame_id, markers)
+    typed = serialize_message(MarkerArray(markers=[_typed_marker(m, stamp, frame_id) for m in markers]))
+    assert len(data) == len(typed)
+    assert deserialize_message(data, MarkerArray) == deserialize_message(typed, MarkerArray)

@@ -250,8 +250,7 @@ def _run_in_process(scenario: Scenario, params: dict[str, dict], mode: str, exec
     context = Context()
     with publication_mode(REALTIME_PUBLICATION_MODE if mode == "realtime" else None):
         rclpy.init(context=context, args=[])
-    if mode == "realtime":
-        intra_process.attach(context)   # the control path's samples between its nodes without DDS
+    intra_process.attach(context)   # the control path's samples between its nodes without DDS
     nodes = {}
     outside = [n for n in cell_nodes(scenario) if mode == "realtime" and n in OUT_OF_PROCESS_WATCHERS]
     # from StopRequest on SIGINT/SIGTERM (any number) only end the stepping early

@@ -27,11 +27,12 @@ from typing import Callable
 
 from . import layout
 
-#: The per-period topics of the control path (relative names as in layout): the bus carries these.
+#: The per-period topics of the control path, /clock and the drawing (relative names as in layout): the bus
+#: carries these.
 INTRA_PROCESS_TOPICS = frozenset((
-    layout.JOINT_STATES, layout.IMU, layout.DESIRED_MOTION, layout.CTC_COMMAND, layout.VC_COMMAND,
+    layout.CLOCK, layout.JOINT_STATES, layout.IMU, layout.DESIRED_MOTION, layout.CTC_COMMAND, layout.VC_COMMAND,
     layout.SUPERVISOR_STATUS, layout.COMMAND, layout.ESTIMATED_JOINT_STATES, layout.ESTIMATOR_STATE,
-    layout.PLANT_TRUTH,
+    layout.PLANT_TRUTH, layout.MECHANISM,
 ))
 
 #: Most deliveries in one turn of the spin loop before the executor gets its turn (timers, services,
@@ -58,6 +59,7 @@ class IntraProcessBus:
         self.topics = frozenset(topics)
         self.deliveries_per_turn = deliveries_per_turn
         self._subscriptions: dict[str, list[BusSubscription]] = collections.defaultdict(list)
+        self._publishers: dict[str, list[str]] = collections.defaultdict(list)
         self._pending: collections.deque = collections.deque()
         self._outbox: collections.deque = collections.deque()
 
@@ -74,6 +76,14 @@ class IntraProcessBus:
         subs = self._subscriptions.get(sub.topic_name, [])
         if sub in subs:
             subs.remove(sub)
+
+    def advertise(self, topic_name: str, node_name: str) -> None:
+        """Register a publisher of ``topic_name`` (node ``node_name``) in this process."""
+        self._publishers[topic_name].append(node_name)
+
+    def publisher_count(self, topic_name: str) -> int:
+        """Publishers of ``topic_name`` in this process (the in-process counterpart of a DDS match)."""
+        return len(self._publishers.get(topic_name, ()))
 
     def subscriber_count(self, topic_name: str) -> int:
         return len(self._subscriptions.get(topic_name, ()))

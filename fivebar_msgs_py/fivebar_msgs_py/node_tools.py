@@ -260,6 +260,8 @@ class Output:
         self.publisher = node.create_publisher(msg_type, topic, qos_profile)
         self.topic_name = self.publisher.topic_name
         self._bus = bus_for(node.context, topic)
+        if self._bus is not None:
+            self._bus.advertise(self.topic_name, node.get_name())
 
     def publish(self, data: bytes) -> None:
         if self._bus is not None:
@@ -271,6 +273,16 @@ class Output:
         """Subscribers on DDS and, with a bus, in this process."""
         local = self._bus.subscriber_count(self.topic_name) if self._bus is not None else 0
         return self.publisher.get_subscription_count() + local
+
+
+def subscriber_names(node: Node, topic: str) -> list[str]:
+    """The nodes subscribed to ``topic`` (a relative name of layout): the graph's (DDS) and, when the
+    context's intra-process bus carries it, the bus's (those the graph does not list)."""
+    names = [i.node_name for i in node.get_subscriptions_info_by_topic(topic)]
+    bus = bus_for(node.context, topic)
+    if bus is not None:
+        names += bus.subscriber_names(node.resolve_topic_name(topic))
+    return names
 
 
 class StopRequest:

@@ -393,6 +393,73 @@ def encode_clock(stamp_ns: int) -> bytes:
     return _CLOCK.pack(_LE, sec, nsec)
 
 
+# ---- visualization_msgs/MarkerArray (the drawing) -------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class MarkerData:
+    """One visualization_msgs/Marker as the cell draws it (plane z = 0, identity orientation):
+    ``points`` and ``colours`` packed by :func:`pack_points` and :func:`pack_colours`; every field not
+    named here keeps its message default (lifetime 0, not frame-locked, no texture, uv, text or mesh)."""
+
+    ns: str
+    type: int
+    action: int
+    scale: tuple[float, float, float]
+    colour: tuple[float, float, float, float]
+    position: tuple[float, float] = (0.0, 0.0)
+    points: bytes = b""
+    colours: bytes = b""
+    id: int = 0
+
+
+def pack_points(xys) -> bytes:
+    """geometry_msgs/Point elements (x, y, 0) of the (x, y) pairs [m], as a Marker's ``points`` holds them."""
+    flat = [c for x, y in xys for c in (float(x), float(y), 0.0)]
+    return struct.pack(f"<{len(flat)}d", *flat)
+
+
+def pack_colours(rgbas) -> bytes:
+    """std_msgs/ColorRGBA elements of the (r, g, b, a) tuples, as a Marker's ``colors`` holds them."""
+    flat = [float(c) for rgba in rgbas for c in rgba]
+    return struct.pack(f"<{len(flat)}f", *flat)
+
+
+_STAMP = struct.Struct("<iI")                       # builtin_interfaces/Time, Duration
+_MARKER_HEAD = struct.Struct("<iii")                 # id, type, action
+_MARKER_POSE = struct.Struct("<10d4fiI?")            # position, orientation, scale, color, lifetime, frame_locked
+#: texture_resource '', texture (stamp 0, frame_id '', format '', no data), no uv_coordinates, text '',
+#: mesh_resource '', mesh_file ('', no data), mesh_use_embedded_materials false (from a 4-aligned offset).
+_MARKER_TAIL = (_U32.pack(1) + b"\x00\x00\x00\x00" + b"\x00" * 8 + (_U32.pack(1) + b"\x00\x00\x00\x00") * 2
+                + _U32.pack(0) * 2 + (_U32.pack(1) + b"\x00\x00\x00\x00") * 3 + _U32.pack(0) + b"\x00")
+
+
+def encode_marker_array(stamp_ns: int, frame_id: str, markers) -> bytes:
+    """Serialized visualization_msgs/MarkerArray of :class:`MarkerData`, every header stamped ``stamp_ns``
+    [ns] in ``frame_id``: the bytes rclpy's serialize_message gives for the same message, at a fraction
+    of its cost (a frame of the drawing: ~0.5 ms through message objects)."""
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    w = _Writer()
+    w.u32(len(markers))
+    for m in markers:
+        w.align(4)
+        w.buf += _STAMP.pack(sec, nsec)
+        w.string(frame_id)
+        w.string(m.ns)
+        w.align(4)
+        w.buf += _MARKER_HEAD.pack(m.id, m.type, m.action)
+        w.align(8)
+        w.buf += _MARKER_POSE.pack(m.position[0], m.position[1], 0.0, 0.0, 0.0, 0.0, 1.0, *m.scale, *m.colour,
+                                   0, 0, False)
+        w.u32(len(m.points) // 24)
+        if m.points:
+            w.align(8)
+            w.buf += m.points
+        w.u32(len(m.colours) // 16)
+        w.buf += m.colours
+        w.align(4)
+        w.buf += _MARKER_TAIL
+    return _LE + bytes(w.buf)
+
+
 # ---- any type, from its ros2msg definition -------------------------------------------------------
 #: struct code and size of each primitive (bool/byte/char as uint8, as CDR stores them).
 PRIMITIVES = {"bool": ("?", 1), "byte": ("B", 1), "char": ("B", 1), "octet": ("B", 1), "uint8": ("B", 1),

@@ -26,7 +26,8 @@ from fivebar_msgs_py import layout, qos, rules, wire
 from fivebar_msgs_py.convert import MessageError, command_fields, ns_to_time
 from fivebar_msgs_py.layout import array_stamp
 from fivebar_msgs_py.node_tools import (REALTIME_PARAMETERS, InputGuard, Output, ParameterRefused, ParameterSpec,
-                                        PathLogger, declare_parameters, run_nodes, yaml_mapping_problem)
+                                        PathLogger, declare_parameters, run_nodes, subscriber_names,
+                                        yaml_mapping_problem)
 from fivebar_msgs_py.realtime import granted_scheduling
 from fivebar_msgs_py.yamlfile import parse_yaml
 from rclpy.node import Node
@@ -156,7 +157,7 @@ class PlantNode(Node):
         self.actuated_only = self.params.sensing == "actuated_only"
         self.pub_truth = Output(self, Float64MultiArray, layout.PLANT_TRUTH, qos.STREAM_PUBLISHER) \
             if self.actuated_only else None
-        self.pub_clock = self.create_publisher(Clock, layout.CLOCK, qos.CLOCK) if self.mode == "lockstep" else None
+        self.pub_clock = Output(self, Clock, layout.CLOCK, qos.CLOCK) if self.mode == "lockstep" else None
         self.pub_diag = self.create_publisher(DiagnosticArray, layout.DIAGNOSTICS, qos.STREAM)
         self.log = PathLogger(self)
         self.inputs = InputGuard(self)
@@ -197,12 +198,12 @@ class PlantNode(Node):
         if not self.recorder_node:
             return True
         for topic in self.recorded_topics:
-            if not any(i.node_name == self.recorder_node for i in self.get_subscriptions_info_by_topic(topic)):
+            if self.recorder_node not in subscriber_names(self, topic):
                 return False
             if not self.get_publishers_info_by_topic(topic):
                 return False
-        # DDS matches (the recorder), not in-process subscribers
-        own = [self.pub_imu.publisher, self.pub_diag] + ([self.pub_clock] if self.pub_clock is not None else [])
+        # matched (DDS, or the recorder on the intra-process bus)
+        own = [self.pub_imu, self.pub_diag] + ([self.pub_clock] if self.pub_clock is not None else [])
         if not all(pub.get_subscription_count() > 0 for pub in own):
             return False
         # the graph lists an endpoint before DDS has matched it: the recorder says what it matched

@@ -25,18 +25,17 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Point, PoseArray
+from geometry_msgs.msg import PoseArray
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
-from std_msgs.msg import ColorRGBA, Float64MultiArray
+from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import Marker, MarkerArray
 
 from fivebar_msgs_py import layout, qos, wire
-from fivebar_msgs_py.convert import MessageError, ns_to_time, planned_path_waypoints
-from fivebar_msgs_py.node_tools import InputGuard, ParameterSpec, declare_parameters, run_nodes
+from fivebar_msgs_py.convert import MessageError, planned_path_waypoints
+from fivebar_msgs_py.node_tools import InputGuard, Output, ParameterSpec, declare_parameters, run_nodes
 
 from .. import mechanism as mech
 from .common import MODEL_PARAMETERS, node_model
@@ -58,13 +57,8 @@ PARAMETERS = MODEL_PARAMETERS + (
 )
 
 
-def _colour(hex_colour: str, alpha: float = 1.0) -> ColorRGBA:
-    r, g, b = mech.colour_rgb(hex_colour)
-    return ColorRGBA(r=r, g=g, b=b, a=alpha)
-
-
-def _point(xy) -> Point:
-    return Point(x=float(xy[0]), y=float(xy[1]), z=0.0)
+def _colour(hex_colour: str, alpha: float = 1.0) -> tuple[float, float, float, float]:
+    return (*mech.colour_rgb(hex_colour), alpha)
 
 
 def locus_segments(polylines, max_points: int = MAX_LOCUS_POINTS) -> list[tuple]:
@@ -80,54 +74,42 @@ def locus_segments(polylines, max_points: int = MAX_LOCUS_POINTS) -> list[tuple]
     return out
 
 
-def _marker(ns: str, kind: int, hex_colour: str, scale: tuple[float, float, float]) -> Marker:
-    m = Marker(ns=ns, id=0, type=kind, action=Marker.ADD, color=_colour(hex_colour), frame_locked=False)
-    m.header.frame_id = layout.WORLD_FRAME
-    m.pose.orientation.w = 1.0
-    m.scale.x, m.scale.y, m.scale.z = scale
-    return m
-
-
-def locus_marker(locus: list[tuple]) -> Marker:
+def locus_marker(locus: list[tuple]) -> wire.MarkerData:
     """The type2_locus LINE_LIST (built once per working mode: its points are most of the message)."""
-    m = _marker("type2_locus", Marker.LINE_LIST, mech.LOCUS_COLOUR, (THIN_LINE_M, 0.0, 0.0))
-    m.points = [_point(p) for seg in locus for p in seg]
-    return m
+    return wire.MarkerData("type2_locus", Marker.LINE_LIST, Marker.ADD, (THIN_LINE_M, 0.0, 0.0),
+                           _colour(mech.LOCUS_COLOUR), points=wire.pack_points([p for seg in locus for p in seg]))
 
 
-def planned_path_marker(waypoints: list[tuple[float, float]] | None) -> Marker:
+def planned_path_marker(waypoints: list[tuple[float, float]] | None) -> wire.MarkerData:
     """The planned_path LINE_STRIP (built once per plan); DELETE without a plan."""
-    m = _marker("planned_path", Marker.LINE_STRIP, mech.PLANNED_PATH_COLOUR, (THIN_LINE_M, 0.0, 0.0))
-    if waypoints:
-        m.points = [_point(p) for p in waypoints]
-    else:
-        m.action = Marker.DELETE
-    return m
+    return wire.MarkerData("planned_path", Marker.LINE_STRIP, Marker.ADD if waypoints else Marker.DELETE,
+                           (THIN_LINE_M, 0.0, 0.0), _colour(mech.PLANNED_PATH_COLOUR),
+                           points=wire.pack_points(waypoints or ()))
 
 
-def mechanism_markers(frame: mech.MechanismFrame, stamp: Time, locus: Marker, path: Marker) -> MarkerArray:
-    """The MarkerArray of one frame (see the module docstring for the namespaces); ``locus`` and
-    ``path`` (:func:`locus_marker`, :func:`planned_path_marker`) get the frame's stamp."""
-    links = _marker("links", Marker.LINE_LIST, frame.colour, (LINK_WIDTH_M, 0.0, 0.0))
+_BASE_JOINT_COLOURS = wire.pack_colours([_colour(mech.BASE_JOINT_COLOUR)] * 2)
+
+
+def mechanism_markers(frame: mech.MechanismFrame, locus: wire.MarkerData,
+                      path: wire.MarkerData) -> list[wire.MarkerData]:
+    """The markers of one frame (see the module docstring for the namespaces), ``locus`` and ``path``
+    (:func:`locus_marker`, :func:`planned_path_marker`) among them."""
+    colour = _colour(frame.colour)
     segments = frame.links()
-    links.points = [_point(p) for seg in segments for p in seg]
-    links.colors = [_colour(mech.BASE_LINK_COLOUR if i == len(segments) - 1 else frame.colour)
-                    for i in range(len(segments)) for _ in range(2)]
-    joints = _marker("joints", Marker.SPHERE_LIST, frame.colour, (JOINT_DIAMETER_M,) * 3)
-    joints.points = [_point(p) for p in (*frame.base, *frame.elbows)]
-    joints.colors = [_colour(mech.BASE_JOINT_COLOUR)] * 2 + [_colour(frame.colour)] * 2
-    platform = _marker("platform", Marker.SPHERE, mech.PLATFORM_COLOUR, (PLATFORM_DIAMETER_M,) * 3)
-    platform.pose.position = _point(frame.platform)
-    arrow = _marker("free_direction", Marker.ARROW, mech.FREE_DIRECTION_COLOUR, (0.002, 0.005, 0.006))
+    links = wire.MarkerData(
+        "links", Marker.LINE_LIST, Marker.ADD, (LINK_WIDTH_M, 0.0, 0.0), colour,
+        points=wire.pack_points([p for seg in segments for p in seg]),
+        colours=wire.pack_colours([colour] * (2 * len(segments) - 2) + [_colour(mech.BASE_LINK_COLOUR)] * 2))
+    joints = wire.MarkerData("joints", Marker.SPHERE_LIST, Marker.ADD, (JOINT_DIAMETER_M,) * 3, colour,
+                             points=wire.pack_points((*frame.base, *frame.elbows)),
+                             colours=_BASE_JOINT_COLOURS + wire.pack_colours([colour] * 2))
+    platform = wire.MarkerData("platform", Marker.SPHERE, Marker.ADD, (PLATFORM_DIAMETER_M,) * 3,
+                               _colour(mech.PLATFORM_COLOUR), position=frame.platform)
     tip = frame.free_arrow_tip()
-    if tip is None:
-        arrow.action = Marker.DELETE
-    else:
-        arrow.points = [_point(frame.platform), _point(tip)]
-    markers = [links, joints, platform, path, locus, arrow]
-    for m in markers:
-        m.header.stamp = stamp
-    return MarkerArray(markers=markers)
+    arrow = wire.MarkerData("free_direction", Marker.ARROW, Marker.ADD if tip is not None else Marker.DELETE,
+                            (0.002, 0.005, 0.006), _colour(mech.FREE_DIRECTION_COLOUR),
+                            points=wire.pack_points((frame.platform, tip)) if tip is not None else b"")
+    return [links, joints, platform, path, locus, arrow]
 
 
 class MechanismPublisher(Node):
@@ -144,8 +126,8 @@ class MechanismPublisher(Node):
         self._sigma = 0.0
         self._path = planned_path_marker(None)
         self._locus_key = None
-        self._locus: Marker | None = None
-        self.pub = self.create_publisher(MarkerArray, layout.MECHANISM, qos.STREAM)
+        self._locus: wire.MarkerData | None = None
+        self.pub = Output(self, MarkerArray, layout.MECHANISM, qos.STREAM)
         self.inputs = InputGuard(self)
         self.inputs.subscribe(JointState, self.state_topic, self._on_state, LATEST)
         self.inputs.subscribe(Float64MultiArray, layout.SUPERVISOR_STATUS, self._on_status, LATEST)
@@ -192,7 +174,8 @@ class MechanismPublisher(Node):
         if frame.working_mode != self._locus_key:
             self._locus_key = frame.working_mode
             self._locus = locus_marker(locus_segments(self.view.locus(frame.working_mode)))
-        self.pub.publish(mechanism_markers(frame, ns_to_time(stamp), self._locus, self._path))
+        self.pub.publish(wire.encode_marker_array(stamp, layout.WORLD_FRAME,
+                                                  mechanism_markers(frame, self._locus, self._path)))
         self.published += 1
 
 

@@ -25,6 +25,8 @@ stamp seen); publish time = the message's own stamp (header stamp, the Clock val
 stamp_ns / state_stamp_ns field), else the log time. A topic's channel is created at its first
 message, with the publishers' offered QoS and type hash from the graph.
 
+In a one-process lock-step cell the topics of the intra-process bus (fivebar_msgs_py.intra_process) come
+from the bus, every sample in publish order; the rest, and everything across processes, over DDS.
 The subscription callbacks only take the receive time and queue the bytes: a writer thread encodes
 stamps, writes, compresses and flushes (zstd releases the GIL), so recording never delays a control
 callback of the same process. :meth:`Recorder.close` (on destruction, after SIGINT/SIGTERM through
@@ -44,6 +46,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 
 from fivebar_msgs_py import layout, qos
+from fivebar_msgs_py.intra_process import BusSubscription, bus_for
 from fivebar_msgs_py.node_tools import (ParameterRefused, ParameterSpec, declare_parameters, run_nodes,
                                         yaml_mapping_problem)
 
@@ -140,8 +143,13 @@ class Recorder(Node):
             type_name = layout.ALL_MESSAGE_TYPES[rel]
             profile = qos.RECORDER_LATCHED if rel == layout.PLANNED_PATH else qos.RECORDER
             state: dict = {}
-            sub = self.create_subscription(message_class(type_name), rel, self._callback(rel, type_name, state),
-                                           profile, raw=True)
+            bus = bus_for(self.context, rel)
+            if bus is not None:     # the samples of this process's nodes, in publish order, none dropped
+                sub = bus.subscribe(self.resolve_topic_name(rel), self.get_name(),
+                                    self._callback(rel, type_name, state))
+            else:
+                sub = self.create_subscription(message_class(type_name), rel, self._callback(rel, type_name, state),
+                                               profile, raw=True)
             state["resolved"] = sub.topic_name
             self._subs.append(sub)
             self.message_counts[rel] = 0
@@ -157,7 +165,8 @@ class Recorder(Node):
         the plant starts once the recorder has matched every topic it must record."""
         status = DiagnosticStatus(name=MATCH_STATUS, hardware_id="fivebar", level=DiagnosticStatus.OK,
                                   message="matched publishers per topic")
-        status.values = [KeyValue(key=rel, value=str(sub.get_publisher_count()))
+        status.values = [KeyValue(key=rel, value=str(sub.bus.publisher_count(sub.topic_name)
+                                                     if isinstance(sub, BusSubscription) else sub.get_publisher_count()))
                          for rel, sub in zip(self.message_counts, self._subs)]
         self._pub_matches.publish(DiagnosticArray(status=[status]))
 
