@@ -137,3 +137,30 @@ def test_in_process_nodes_take_the_bus_and_dds_still_carries_every_sample(bus_gr
         observer.destroy_node()
     finally:
         rclpy.try_shutdown(context=outside)
+
+
+def test_a_recorder_in_the_bus_context_records_every_bus_sample_and_reports_bus_publishers(bus_graph, tmp_path):
+    """A one-process lock-step cell's recorder: bus topics come from the bus (no DDS subscription of
+    its own, so nothing twice), every sample in publish order however fast they come; its start-up report
+    counts the bus's publishers, and the plant sees it subscribed (node_tools.subscriber_names)."""
+    from mcap_ros2.reader import read_ros2_messages
+    from sensor_msgs.msg import JointState
+    from fivebar_control.nodes.recorder import Recorder
+    from fivebar_msgs_py.node_tools import Output, subscriber_names
+
+    g, bus = bus_graph
+    path = tmp_path / "bus.mcap"
+    recorder = g.add(Recorder, path=str(path), topics=[layout.JOINT_STATES, layout.DIAGNOSTICS])
+    plant = g.node("plant")
+    assert recorder.matched_publishers()[layout.JOINT_STATES] == 0
+    pub = Output(plant, JointState, layout.JOINT_STATES, qos.STREAM)
+    assert recorder.matched_publishers()[layout.JOINT_STATES] == 1          # the bus's publisher
+    assert "recorder" in subscriber_names(plant, layout.JOINT_STATES)
+    assert pub.publisher.get_subscription_count() == 0                    # not over DDS
+    n = 3000                                # all at once: more than any DDS history the cell keeps
+    for k in range(n):
+        pub.publish(wire.encode_joint_state(k * 1_000_000, (0.1,) * 5, (0.0,) * 5, (0.0,) * 5))
+    g.spin_until(lambda: recorder.message_counts[layout.JOINT_STATES] == n, 10.0)
+    recorder.close()
+    got = [m.ros_msg.header.stamp for m in read_ros2_messages(str(path), topics=["/" + layout.JOINT_STATES])]
+    assert [s.sec * 1_000_000_000 + s.nanosec for s in got] == [k * 1_000_000 for k in range(n)]

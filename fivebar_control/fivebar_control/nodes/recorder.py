@@ -165,10 +165,14 @@ class Recorder(Node):
         the plant starts once the recorder has matched every topic it must record."""
         status = DiagnosticStatus(name=MATCH_STATUS, hardware_id="fivebar", level=DiagnosticStatus.OK,
                                   message="matched publishers per topic")
-        status.values = [KeyValue(key=rel, value=str(sub.bus.publisher_count(sub.topic_name)
-                                                     if isinstance(sub, BusSubscription) else sub.get_publisher_count()))
-                         for rel, sub in zip(self.message_counts, self._subs)]
+        status.values = [KeyValue(key=rel, value=str(n)) for rel, n in self.matched_publishers().items()]
         self._pub_matches.publish(DiagnosticArray(status=[status]))
+
+    def matched_publishers(self) -> dict[str, int]:
+        """Publishers matched per recorded topic: DDS's match, or the bus's publishers for a topic taken
+        from the intra-process bus."""
+        return {rel: sub.bus.publisher_count(sub.topic_name) if isinstance(sub, BusSubscription)
+                else sub.get_publisher_count() for rel, sub in zip(self.message_counts, self._subs)}
 
     def _callback(self, rel: str, type_name: str, state: dict):
         index = ARRAY_STAMP_INDEX.get(rel)
