@@ -125,8 +125,8 @@ class MechanismPublisher(Node):
         self._last_ns: int | None = None       # stamp of the last sample taken for drawing
         self._sigma = 0.0
         self._path = planned_path_marker(None)
-        self._locus_key = None
-        self._locus: wire.MarkerData | None = None
+        self._loci: dict[tuple[int, int], wire.MarkerData] = {}
+        self._locus(self.view.params.working_mode_branches)   # the model's, now: ~30 ms, not in the first frame
         self.pub = Output(self, MarkerArray, layout.MECHANISM, qos.STREAM)
         self.inputs = InputGuard(self)
         self.inputs.subscribe(JointState, self.state_topic, self._on_state, LATEST)
@@ -171,12 +171,15 @@ class MechanismPublisher(Node):
     def _draw(self, sigma: float) -> None:
         (stamp, position), self._pending = self._pending, None
         frame = self.view.frame(position, sigma)
-        if frame.working_mode != self._locus_key:
-            self._locus_key = frame.working_mode
-            self._locus = locus_marker(locus_segments(self.view.locus(frame.working_mode)))
-        self.pub.publish(wire.encode_marker_array(stamp, layout.WORLD_FRAME,
-                                                  mechanism_markers(frame, self._locus, self._path)))
+        self.pub.publish(wire.encode_marker_array(stamp, layout.WORLD_FRAME, mechanism_markers(
+            frame, self._locus(frame.working_mode), self._path)))
         self.published += 1
+
+    def _locus(self, working_mode: tuple[int, int]) -> wire.MarkerData:
+        """The type2_locus marker of a working mode, built at its first use."""
+        if working_mode not in self._loci:
+            self._loci[working_mode] = locus_marker(locus_segments(self.view.locus(working_mode)))
+        return self._loci[working_mode]
 
 
 def main(args=None) -> int:
