@@ -14,6 +14,9 @@ topics from the bus only (no DDS subscription of theirs, so no sample is receive
 delivered by the spin loop between executor callbacks (:func:`fivebar_msgs_py.node_tools.spin_until`),
 never inside ``publish``: no callback re-enters the node that published, as with DDS.
 
+In a lock-step cell the recorder and the drawing run in the process too and take the bus's topics from
+the bus (a real-time cell keeps them in their own processes, fed by the DDS copies).
+
 What changes for a user: in-process subscribers of these topics do not appear in the graph
 (``ros2 topic info`` counts the DDS endpoints), and a sample published on one of these topics from
 outside the process does not reach the in-process nodes (the plant still sees a foreign publisher on
