@@ -1,6 +1,6 @@
 """Does a subscriber restarted after SIGKILL receive again? Fast DDS alone, no cell (issue 9).
 
-    .venv/bin/python bench/dds_kill_restart.py [--trials 10] [--udp-only] [--no-kill]
+    .venv/bin/python bench/dds_kill_restart.py [--trials 10] [--udp-only] [--no-kill] [--clean-shm]
 
 A publisher process sends a reliable 1 kHz stream (the cell's per-period QoS: reliable, keep last
 2000); a subscriber process receives it for 2 s and is killed with SIGKILL; a new subscriber process
@@ -16,7 +16,9 @@ nothing in 3 s; the control ``--no-kill`` (the previous subscriber ends on SIGTE
 shared-memory port): 12 of 12; ``--udp-only`` with SIGKILL: 8 of 8 and 5 of 6; ``--restart-delay 3.5``
 with SIGKILL: 8 of 8, with Fast DDS's 20 s participant lease as with a 3 s one (so the restart need not
 wait for the dead participant to be dropped, only a few seconds: fivebar_control.cell.MIN_RESTART_DELAY_S).
-So the shared-memory transport right after a SIGKILLed participant is what loses the restarted reader: the killed-CTC recovery
+``--clean-shm`` (the killed subscriber's segment and port files removed before the restart): 4 of 8, no
+better: the files left behind are not what loses the restarted reader (the cell removes them anyway,
+they hold tmpfs memory: fivebar_msgs_py.dds.shm). So the shared-memory transport right after a SIGKILLed participant is what loses the restarted reader: the killed-CTC recovery
 of the per-node cell (tests/test_faults_cell.py, xfail), where the restarted controller is matched but
 gets no samples, and where once a surviving writer (the plant) blocked for good inside Fast DDS
 (DataWriterHistory::remove_min_change waiting on the flow controller's mutex). Upstream:
@@ -34,6 +36,7 @@ import time
 from pathlib import Path
 
 from fivebar_msgs_py.dds import PROFILE
+from fivebar_msgs_py.dds.shm import remove_zombie_files
 
 PUBLISHER = """
 import time, rclpy
@@ -89,6 +92,9 @@ def main() -> int:
                     help="control: the first subscriber ends by itself (SIGTERM) instead of SIGKILL")
     ap.add_argument("--restart-delay", type=float, default=0.0, help="seconds between the end and the restart")
     ap.add_argument("--profile", default=None, help="Fast DDS profile (default: the cell's)")
+    ap.add_argument("--clean-shm", action="store_true",
+                    help="remove the killed subscriber's shared-memory files before the restart "
+                         "(fivebar_msgs_py.dds.shm.remove_zombie_files)")
     args = ap.parse_args()
     env = dict(os.environ, ROS_DOMAIN_ID=os.environ.get("ROS_DOMAIN_ID", "69"))
     with tempfile.TemporaryDirectory() as tmp:
@@ -111,6 +117,8 @@ def main() -> int:
                 victim.send_signal(signal.SIGTERM if args.no_kill else signal.SIGKILL)
                 victim.wait()
                 time.sleep(args.restart_delay)
+                if args.clean_shm:
+                    print(f"  {remove_zombie_files(min_age_s=0.0)}", flush=True)
                 cpu0 = main_thread_cpu_s(publisher.pid)
                 restarted = subprocess.run([sys.executable, "-c", SUBSCRIBER, str(RECEIVE_S)], env=env,
                                            capture_output=True, text=True, timeout=60)
@@ -127,7 +135,8 @@ def main() -> int:
             publisher.kill()
             publisher.wait()
     mode = ("UDPv4 on 127.0.0.1 only" if args.udp_only else "LOCALHOST: shared memory + UDP") + \
-        (", previous subscriber interrupted (control)" if args.no_kill else ", previous subscriber killed")
+        (", previous subscriber interrupted (control)" if args.no_kill else ", previous subscriber killed") + \
+        (", its shared-memory files removed" if args.clean_shm else "")
     print(f"{mode}: {received} of {args.trials} restarted subscribers received; publisher stalled in {stalls}")
     return 0
 

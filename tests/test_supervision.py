@@ -46,3 +46,34 @@ def test_supervision_a_node_that_may_not_be_restarted_ends_the_run():
     finally:
         procs.stop(grace_s=1.0)
     assert procs.procs["other"].poll() is not None
+
+
+def test_supervision_removes_the_shared_memory_files_a_killed_node_leaves(tmp_path):
+    """A node process with a Fast DDS participant, SIGKILLed: its segment stays in /dev/shm until the
+    supervisor sees the death and removes it (counted in the report); the restarted node's stays."""
+    import os
+    import signal
+    from fivebar_msgs_py.dds import shm
+    ready = tmp_path / "ready"
+    node = [sys.executable, "-c", "import pathlib, sys, time, rclpy; rclpy.init(); n = rclpy.create_node('shm_node');"
+            f"pathlib.Path({str(ready)!r}).write_text(str(time.time())); time.sleep(60)"]
+    procs = ProcessSupervisor({"node": node}, env=dict(os.environ), restartable=("node",), backoff_s=0.01,
+                              log=lambda text: None)
+    procs.start()
+    try:
+        t_end = time.monotonic() + 30.0
+        while not ready.exists() and time.monotonic() < t_end:
+            time.sleep(0.05)
+        assert ready.exists(), "the node never came up"
+        time.sleep(shm.MIN_AGE_S + 0.5)             # its files are older than the cleanup's minimum age
+        locked = {n for n in os.listdir(shm.SHM_DIR) if shm._SEGMENT_LOCK.match(n) and shm._locked(shm.SHM_DIR / n)}
+        pid = procs.pids()["node"]
+        os.kill(pid, signal.SIGKILL)
+        poll_until(procs, lambda: procs.exits)
+        left = set(os.listdir(shm.SHM_DIR))
+        unlocked_now = {n for n in locked & left if not shm._locked(shm.SHM_DIR / n)}
+        assert not unlocked_now, f"the killed node's lock files are still there: {unlocked_now}"
+        assert procs.report()["dds_shm_zombies_removed"]["segments"] >= 1
+        poll_until(procs, lambda: procs.restarts["node"] == 1)
+    finally:
+        procs.stop()

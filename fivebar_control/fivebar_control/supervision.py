@@ -33,6 +33,7 @@ import sys
 import time
 from typing import Callable
 
+from fivebar_msgs_py.dds.shm import remove_zombie_files
 from fivebar_msgs_py.realtime import CELL_PID_VARIABLE
 
 #: Prefix of a child's ``python -c`` code: signals ignored until run_nodes takes them over, and the
@@ -88,11 +89,22 @@ class ProcessSupervisor:
         self.exits: list[NodeExit] = []
         self._due: dict[str, float] = {}           # node -> monotonic time of its restart
         self._t0 = time.monotonic()
+        self.shm_removed = {"segments": 0, "ports": 0}
 
     def start(self) -> None:
         self._t0 = time.monotonic()
+        self._remove_zombie_shm()                   # what killed participants of earlier runs left
         for name in self.commands:
             self._spawn(name)
+
+    def _remove_zombie_shm(self) -> None:
+        """Fast DDS shared-memory files of participants that are gone (a SIGKILLed node leaves its own):
+        removed, counted and said (fivebar_msgs_py.dds.shm)."""
+        result = remove_zombie_files()
+        self.shm_removed["segments"] += result.segments_removed
+        self.shm_removed["ports"] += result.ports_removed
+        if result.segments_removed or result.ports_removed:
+            self.log(str(result))
 
     def _spawn(self, name: str) -> None:
         self.procs[name] = subprocess.Popen(self.commands[name], env=self.env)
@@ -104,6 +116,8 @@ class ProcessSupervisor:
             if name in self._due or proc.poll() is None:
                 continue
             self.exits.append(NodeExit(name, now - self._t0, proc.returncode))
+            if proc.returncode < 0:         # killed by a signal: its shared-memory files stay behind
+                self._remove_zombie_shm()
             if name not in self.restartable or self.restarts[name] >= self.max_restarts or \
                     proc.returncode == REFUSED_EXIT_CODE:
                 why = "may not be restarted" if name not in self.restartable else \
@@ -145,6 +159,8 @@ class ProcessSupervisor:
                     self.log(f"node {n} did not stop within {grace_s} s of SIGINT: killed")
                     self.procs[n].kill()
                     self.procs[n].wait()
+        if any(p.returncode < 0 for p in self.procs.values()):
+            self._remove_zombie_shm()
 
     def report(self) -> dict:
         """Restarts per node and every unplanned exit, with the time each node was down [s]."""
@@ -153,4 +169,4 @@ class ProcessSupervisor:
             down[e.node] = down.get(e.node, 0.0) + (e.restarted_after_s or 0.0)
         return {"restarts": {n: k for n, k in self.restarts.items() if k},
                 "node_exits": [dataclasses.asdict(e) for e in self.exits],
-                "node_downtime_s": down}
+                "node_downtime_s": down, "dds_shm_zombies_removed": dict(self.shm_removed)}
