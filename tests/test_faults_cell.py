@@ -70,20 +70,17 @@ def run_with_fault(tmp_path, mode, segment_s, fault):
 
 
 def stamps(bag, topic) -> np.ndarray:
-    """Sorted stamps [ns] of a topic's messages: header stamps of joint_states, the answered sample's
-    stamp of commands."""
+    """Sorted header stamps [ns] of a topic's messages."""
     out = []
     for m in read_ros2_messages(str(bag), topics=["/" + topic]):
-        msg = m.ros_msg
-        out.append(int(msg.data[2]) if topic == layout.COMMAND else
-                   layout.array_stamp(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec))
+        stamp = m.ros_msg.header.stamp
+        out.append(layout.array_stamp(stamp.sec * 1_000_000_000 + stamp.nanosec))
     return np.array(sorted(out))
 
 
-def arrivals(bag, topic) -> np.ndarray:
-    """Sorted receive times [ns] of a topic's messages at the recorder (wall clock, as the real-time
-    plant's stamps)."""
-    return np.array(sorted(m.log_time_ns for m in read_ros2_messages(str(bag), topics=["/" + topic])))
+def fault_log(text: str) -> list[tuple[int, int]]:
+    """The plant's ``watchdog_fault_log`` ("zero:answered" sample indices per fault) as pairs."""
+    return [tuple(int(v) for v in entry.split(":")) for entry in str(text).split()]
 
 
 def zero_torque_runs(applied: np.ndarray) -> list[tuple[int, int]]:
@@ -99,7 +96,8 @@ def zero_torque_runs(applied: np.ndarray) -> list[tuple[int, int]]:
 # 6 of 12 restarted subscribers received at once after SIGKILL, 8 of 8 after 3.5 s, 12 of 12 after
 # SIGTERM. With the cell's 3.5 s restart delay (cell.MIN_RESTART_DELAY_S) 3 of 6 runs passed (3 of 9
 # before it); the failures: a restarted CTC that never answered, the watchdog's wait measured from the
-# bag over its bound (45, 53 periods), a recorder that did not stop within 3 s (the per-node real-time
+# bag over its bound (45, 53 periods: an upper bound that overstated it, now taken from the plant's
+# fault log), a recorder that did not stop within 3 s (the per-node real-time
 # layout is CPU-bound on 2 cores). Before the delay 3 of 9 runs passed, once with the plant blocked for good inside a
 # Fast DDS write. The stalled supervisor (SIGSTOP, no death) recovers.
 KILLED_CTC_RECOVERY = pytest.mark.xfail(reason="killed CTC across processes in real time: CPU-bound layout, "
@@ -124,19 +122,20 @@ def test_faults_realtime_watchdog_zeroes_the_torque_and_the_cell_recovers(tmp_pa
     runs = [(a, b) for a, b in zero_torque_runs(record.applied_torque) if samples[b] >= fault_ns]
     assert runs, "the watchdog never zeroed the torque after the fault"
     first, last = runs[0]
-    # zero torque within the watchdog bound after the last answer. Two upper bounds of that wait, from the
-    # bag: since the stamp of the last sample answered (overstates it when the chain runs behind and
-    # answers old samples) and since the last answer's arrival at the recorder (overstates it when the
-    # recorder missed answers); the smaller one is checked
-    answered, arrived = stamps(run.bag_path, layout.COMMAND), arrivals(run.bag_path, layout.COMMAND)
-    waits = ((samples[first] - answered[answered < samples[first]].max()) / 1e6,
-             (samples[first] - arrived[arrived < samples[first]].max()) / 1e6)
-    waited = min(waits)
-    print(f"torque zero {waits[0]:.1f} periods after the last answered sample, {waits[1]:.1f} after the last "
-          f"answer arrived, for {last - first + 1} samples")
-    # (+ d = 2: the last answer applies d periods after its sample; +10: under load the real-time plant
-    # integrates several overdue periods in one tick)
-    assert waited <= WATCHDOG_PERIODS + 2 + 10
+    # zero torque exactly WATCHDOG_PERIODS + d periods after the sample its last on-time command answered
+    # (the plant's fault log, in sample indices: the emulated robot's time, stamps on the 1 ms grid from
+    # sample 0), and the bag shows that: the held command on every recorded sample from the one it was
+    # applied to until then, zero from the first recorded sample at or after it (a real-time catch-up
+    # integrates several periods and publishes only the last sample)
+    d = 2
+    index = (samples - samples[0]) // 1_000_000
+    zero, answered = next((z, a) for z, a in fault_log(run.summary["loop"]["watchdog_fault_log"])
+                          if index[first - 1] < z <= index[first])
+    print(f"torque zero from sample {zero} (first recorded zero: {index[first]}), {zero - answered} periods "
+          f"after the sample of the last on-time answer; {last - first + 1} recorded samples at zero")
+    assert zero - answered == WATCHDOG_PERIODS + d
+    held = (index >= answered + d) & (index < zero)
+    assert np.all(record.applied_torque[held] != 0.0), "the last command was not held until the fault"
     # the controllers came back and the catch-up stayed inside the torque limit
     assert last < len(record) - 10 and np.any(record.applied_torque[last + 1:] != 0.0)
     limit = np.array(load_scenario(str(tmp_path / "faults.yaml")).plant_params.torque_limit_Nm)

@@ -193,3 +193,35 @@ def test_answer_deadline_skips_a_backlog_and_absorbs_a_shift_of_the_grid():
     # the plant's grid shifts by 3 ms for good (it skipped periods): late for at most one window
     shifted = [gate.late(k * period + offset + 3 * period, k * period) for k in range(16, 40)]
     assert any(shifted[:16]) and not any(shifted[16:])
+
+
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+@pytest.mark.parametrize("d", [1, 2, 3])
+def test_fault_log_names_the_zeroed_sample_and_the_last_answer_applied_before_it(mode, d):
+    """The controllers answer samples 0..9 on time, then fall silent: the applied torque (what sample k's
+    effort reports: the torque of the period before it) is zero from exactly sample 9 + d + n on, and the
+    log says so; a recovery and a second fault add a second entry."""
+    n = 4
+    s = StepScheduler(mode, MS, d, watchdog_periods=n, lockstep_wait_ns=100)
+    publish(s, 0, 0)
+    effort = [(0.0, 0.0)]                            # sample 0: nothing applied yet
+
+    def tick(answer: bool):
+        k = s.steps
+        if answer:
+            assert s.answer((0.1 + k, 0.0), k * MS, k * MS + 10) is None
+        if mode == "lockstep":               # the command due is there, or the wait expires
+            torques = s.lockstep_periods(k * MS + 10) or s.lockstep_periods(k * MS + 200)
+        else:
+            torques = s.realtime_tick((k + 1) * MS)
+        assert len(torques) == 1
+        effort.append(torques[0])
+        publish(s, s.steps, (k + 1) * MS)
+    for k in range(40):
+        tick(answer=k < 10 or 20 <= k < 25)
+    zero = [k for k, tau in enumerate(effort) if tau == (0.0, 0.0) and k >= d]
+    assert zero[0] == 9 + d + n and effort[zero[0] - 1] == (0.1 + 9, 0.0)
+    first_after_recovery = 24 + d + n
+    assert s.fault_log == [(9 + d + n, 9), (first_after_recovery, 24)]
+    assert zero == list(range(9 + d + n, 20 + d)) + list(range(first_after_recovery, len(effort)))
+    assert s.summary()["watchdog_fault_log"] == f"{9 + d + n}:9 {first_after_recovery}:24"

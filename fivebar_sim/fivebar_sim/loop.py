@@ -32,7 +32,10 @@ LOOP_SUMMARY_KEYS = ("pipeline_periods", "deadlines", "missed_deadlines", "deadl
                      "longest_miss_run", "first_missed_period", "answers", "late_answers", "latency_p50_s",
                      "latency_p99_s", "latency_max_s", "period_p50_s", "period_p99_s", "period_max_s",
                      "jitter_p50_s", "jitter_p99_s", "jitter_max_s", "watchdog_faults", "watchdog_recoveries",
-                     "watchdog_missed_periods", "rejected_commands", "steps", "stepping_wall_s", "scheduling")
+                     "watchdog_missed_periods", "watchdog_fault_log", "rejected_commands", "steps", "stepping_wall_s",
+                     "scheduling")
+#: Watchdog faults a run's log keeps (StepScheduler.fault_log), the first ones.
+FAULT_LOG_LENGTH = 32
 
 
 def loop_summary(stats: dict) -> dict:
@@ -213,6 +216,10 @@ class StepScheduler:
         self.on_time: dict[int, tuple[float, float]] = {}   # sample index -> valid torque, not yet due
         self.wait_since_ns = 0          # lock-step: wall time the plant started waiting for its command
         self.stop_steps: int | None = None   # periods of the whole run (None: no end)
+        self.last_on_time_index = -1    # sample answered by the latest command applied on time
+        #: per watchdog fault (the first FAULT_LOG_LENGTH): (index of the first sample whose applied torque
+        #: is the fault's zero, index of the sample the last on-time command before it answered)
+        self.fault_log: list[tuple[int, int]] = []
 
     def stop_at(self, stop_time_s: float) -> None:
         """The run ends with the sample at ``stop_time_s`` (to half a period; 0: no end) [s]: no period
@@ -275,12 +282,18 @@ class StepScheduler:
         fresh = self.on_time.pop(i, None) if i >= 0 else None
         if i >= 0:
             self.stats.deadline(fresh is not None, self.steps)
+        if fresh is not None:
+            self.last_on_time_index = i
         for old in [k for k in self.on_time if k < i]:
             del self.on_time[old]
         self.steps += 1
         if i < 0:                       # the first d - 1 periods: no command can exist yet, zero torque
             return (0.0, 0.0)
-        return self.watchdog.torque_for_period(fresh)
+        w, was_fault = self.watchdog, self.watchdog.fault
+        tau = w.torque_for_period(fresh)
+        if w.fault and not was_fault and len(self.fault_log) < FAULT_LOG_LENGTH:
+            self.fault_log.append((self.steps, self.last_on_time_index))   # sample `steps` carries this torque
+        return tau
 
     def lockstep_periods(self, wall_ns: int) -> list[tuple[float, float]]:
         """Lock-step: the period's torque when its command is there (or none can exist yet), or after
@@ -326,6 +339,8 @@ class StepScheduler:
                 out[f"{name}_{q}_s"] = v
         out.update({"watchdog_fault": w.fault, "watchdog_faults": w.faults_total,
                     "watchdog_recoveries": w.recoveries, "watchdog_missed_periods": w.missed_total,
+                    # "zero:answered" sample indices per fault (fault_log), space separated
+                    "watchdog_fault_log": " ".join(f"{z}:{a}" for z, a in self.fault_log),
                     "rejected_commands": w.rejected,
                     **{f"refused_{k}": v for k, v in self.refused.items()}})
         return out
