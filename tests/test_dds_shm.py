@@ -71,3 +71,12 @@ def test_a_killed_participant_leaves_files_that_are_removed_and_a_live_one_keeps
         node.destroy_node()
     finally:
         rclpy.try_shutdown(context=ours)
+
+
+def test_ports_stay_when_asked(tmp_path):
+    dead = "fastrtps_" + "d" * 16
+    _files(tmp_path, dead, dead + "_el", "fastrtps_port7413", "fastrtps_port7413_el", "sem.fastrtps_port7413_mutex")
+    result = remove_zombie_files(tmp_path, ports=False)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fastrtps_port7413", "fastrtps_port7413_el",
+                                                           "sem.fastrtps_port7413_mutex"]
+    assert (result.segments_removed, result.ports_removed) == (1, 0)

@@ -97,10 +97,10 @@ class ProcessSupervisor:
         for name in self.commands:
             self._spawn(name)
 
-    def _remove_zombie_shm(self) -> None:
+    def _remove_zombie_shm(self, ports: bool = True) -> None:
         """Fast DDS shared-memory files of participants that are gone (a SIGKILLed node leaves its own):
-        removed, counted and said (fivebar_msgs_py.dds.shm)."""
-        result = remove_zombie_files()
+        removed, counted and said (fivebar_msgs_py.dds.shm); ``ports`` only while no child runs."""
+        result = remove_zombie_files(ports=ports)
         self.shm_removed["segments"] += result.segments_removed
         self.shm_removed["ports"] += result.ports_removed
         if result.segments_removed or result.ports_removed:
@@ -117,7 +117,7 @@ class ProcessSupervisor:
                 continue
             self.exits.append(NodeExit(name, now - self._t0, proc.returncode))
             if proc.returncode < 0:         # killed by a signal: its shared-memory files stay behind
-                self._remove_zombie_shm()
+                self._remove_zombie_shm(ports=False)
             if name not in self.restartable or self.restarts[name] >= self.max_restarts or \
                     proc.returncode == REFUSED_EXIT_CODE:
                 why = "may not be restarted" if name not in self.restartable else \

@@ -57,15 +57,19 @@ def _remove(*paths: Path) -> None:
             pass
 
 
-def remove_zombie_files(directory: Path = SHM_DIR, min_age_s: float = MIN_AGE_S) -> ShmCleanup:
-    """Remove the shared-memory segments and ports of Fast DDS participants that are gone."""
+def remove_zombie_files(directory: Path = SHM_DIR, min_age_s: float = MIN_AGE_S, ports: bool = True) -> ShmCleanup:
+    """Remove the shared-memory segments and (with ``ports``) the ports of Fast DDS participants that are
+    gone. A segment's name is random and never reopened; a port's number comes back with a restarted
+    participant while live writers may still hold the old one: ``ports=False`` while such a run goes on
+    (measured: removing a killed node's ports mid-run was once followed by Fast DDS's "Failed init_port
+    ... open_and_lock_file failed" in the restarted node)."""
     try:
         names = os.listdir(directory)
     except OSError:
         return ShmCleanup(0, 0, 0)
-    now, segments, ports, in_use = time.time(), 0, 0, 0
+    now, segments_removed, ports_removed, in_use = time.time(), 0, 0, 0
     for name in names:
-        is_segment, is_port = _SEGMENT_LOCK.match(name), _PORT_LOCK.match(name)
+        is_segment, is_port = _SEGMENT_LOCK.match(name), ports and _PORT_LOCK.match(name)
         if not (is_segment or is_port):
             continue
         lock = directory / name
@@ -81,8 +85,8 @@ def remove_zombie_files(directory: Path = SHM_DIR, min_age_s: float = MIN_AGE_S)
         data = directory / name[:-3]
         if is_segment:
             _remove(data, lock)
-            segments += 1
+            segments_removed += 1
         else:
             _remove(data, lock, directory / f"sem.{name[:-3]}_mutex")
-            ports += 1
-    return ShmCleanup(segments, ports, in_use)
+            ports_removed += 1
+    return ShmCleanup(segments_removed, ports_removed, in_use)
