@@ -60,9 +60,9 @@ def _remove(*paths: Path) -> None:
 def remove_zombie_files(directory: Path = SHM_DIR, min_age_s: float = MIN_AGE_S, ports: bool = True) -> ShmCleanup:
     """Remove the shared-memory segments and (with ``ports``) the ports of Fast DDS participants that are
     gone. A segment's name is random and never reopened; a port's number comes back with a restarted
-    participant while live writers may still hold the old one: ``ports=False`` while such a run goes on
-    (measured: removing a killed node's ports mid-run was once followed by Fast DDS's "Failed init_port
-    ... open_and_lock_file failed" in the restarted node)."""
+    participant while live writers may still hold the old one: ``ports=False`` while such a run goes on.
+    (Fast DDS logs "Failed init_port ... open_and_lock_file failed" after a SIGKILL whether or not the
+    dead participant's ports were removed: measured in the killed-CTC fault test, both ways.)"""
     try:
         names = os.listdir(directory)
     except OSError:
