@@ -27,7 +27,7 @@ run: $(STAMP)
 	$(BIN)/fivebar cell --scenario paper --mode lockstep
 
 test: $(STAMP) browser
-	$(BIN)/python -m pytest -q tests $(foreach p,$(PACKAGES),$(p)/test)
+	$(BIN)/python -m pytest -q -rs tests $(foreach p,$(PACKAGES),$(p)/test)
 
 # Debian's chromium for the replay page's browser test (tests/test_view_replay_page.py, which skips
 # and says so without it); installed only when missing and apt-get can run (as root).
