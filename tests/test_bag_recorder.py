@@ -26,7 +26,8 @@ def _spin(ex, c, done, timeout):
     return done()
 
 
-def test_recorder_writes_what_the_cell_publishes(ctx, tmp_path):
+@pytest.mark.parametrize("writer", ["thread", "process"])
+def test_recorder_writes_what_the_cell_publishes(ctx, tmp_path, writer):
     from geometry_msgs.msg import PoseArray
     from sensor_msgs.msg import Imu, JointState
     from std_msgs.msg import Float64MultiArray
@@ -37,7 +38,7 @@ def test_recorder_writes_what_the_cell_publishes(ctx, tmp_path):
     meta = {"scenario": yaml.safe_dump(SHORT), "controller": "multi", "mode": "lockstep", "scenario_name": "short"}
     recorder = Recorder(context=ctx, parameter_overrides=[
         Parameter("path", value=str(path)), Parameter("flush_period_s", value=0.2),
-        Parameter("metadata_yaml", value=yaml.safe_dump(meta))])
+        Parameter("metadata_yaml", value=yaml.safe_dump(meta)), Parameter("writer", value=writer)])
     pub = rclpy.create_node("cell", context=ctx)
     pubs = {layout.JOINT_STATES: pub.create_publisher(JointState, layout.JOINT_STATES, qos.STREAM),
             layout.IMU: pub.create_publisher(Imu, layout.IMU, qos.STREAM),
@@ -178,3 +179,42 @@ def test_recorder_process_stopped_or_killed(ctx, tmp_path, sig):
     else:
         assert bag.report.truncated and js.count > 0
         assert (stop_ns - js.log_time[-1]) * 1e-9 < 0.2 + 0.5   # flush period + scheduling slack
+
+
+def test_a_killed_recorder_s_writer_process_finishes_the_bag(ctx, tmp_path):
+    """writer: process, the recorder's process SIGKILLed: its writer process sees its input end and
+    finishes the bag (summary and index) with every message it was handed: a gap-free prefix."""
+    import signal
+    import subprocess
+    import sys
+    from sensor_msgs.msg import JointState
+    path = tmp_path / "killed.mcap"
+    proc = subprocess.Popen([sys.executable, "-c", RECORDER_MAIN, "--ros-args", "-p", f"path:={path}",
+                             "-p", "flush_period_s:=0.2", "-p", "topics:=[joint_states]", "-p", "writer:=process"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    node = rclpy.create_node("js_source", context=ctx)
+    pub = node.create_publisher(JointState, layout.JOINT_STATES, qos.STREAM)
+    ex = make_executor("events", ctx)
+    ex.add_node(node)
+    try:
+        assert _spin(ex, ctx, lambda: pub.get_subscription_count() > 0, 15.0), "recorder did not start"
+        _spin(ex, ctx, lambda: False, 0.3)
+        for k in range(500):
+            pub.publish(convert.joint_state_msg(k, [0.0] * 5, [0.0] * 5, (0.0, 0.0)))
+            ex.spin_once(timeout_sec=0.002)
+        _spin(ex, ctx, lambda: False, 0.3)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        node.destroy_node()
+    t_end = time.monotonic() + 20.0
+    while time.monotonic() < t_end and not read_bag(path).report.complete:
+        time.sleep(0.1)
+    bag = read_bag(path)
+    js = bag.topics["/joint_states"]
+    assert bag.report.complete and not bag.report.damaged
+    assert js.count > 0
+    np.testing.assert_array_equal(js.fields["stamp_ns"], np.arange(js.count))

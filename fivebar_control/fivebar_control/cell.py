@@ -174,7 +174,10 @@ def node_parameters(scenario: Scenario, mode: str, bag_path: Path, processes: bo
                                "model_parameters": scenario.model_params.to_mapping()})
     model = {k: v for k, v in params["supervisor"].items() if k.startswith(("model.", "model_error."))}
     params["mechanism_publisher"] = {**params["mechanism_publisher"], **model}
-    params["recorder"] = {**params["recorder"], "path": str(bag_path), "metadata_yaml": metadata}
+    # a one-process lock-step cell records in its own process (on the bus): the writing goes to a writer
+    # process, off the control path's GIL (measured: ~100 us of every period otherwise)
+    params["recorder"] = {**params["recorder"], "path": str(bag_path), "metadata_yaml": metadata,
+                          "writer": "process" if mode == "lockstep" and not processes else "thread"}
     return params
 
 

@@ -15,6 +15,8 @@ Parameters (read-only unless said otherwise):
                   controller, mode, ...; non-string values are stored as YAML text)
   log_time        auto | wall | sim: the clock of the messages' log times; auto = sim when the metadata
                   says mode: lockstep (then `ros2 bag play` replays at the sim pace), else wall
+  writer          thread | process: where the bag is written (fivebar_control.bag.sink); process when
+                  the control path shares the recorder's process (a one-process lock-step cell)
 
 ``message_counts`` counts the messages written per topic, keyed by the names of the ``topics``
 parameter (fivebar_msgs_py.layout names: 'joint_states', '/clock', ...); the bag holds the resolved
@@ -28,8 +30,9 @@ message, with the publishers' offered QoS and type hash from the graph.
 In a one-process lock-step cell the topics of the intra-process bus (fivebar_msgs_py.intra_process) come
 from the bus, every sample in publish order; the rest, and everything across processes, over DDS.
 The subscription callbacks only take the receive time and queue the bytes: a writer thread encodes
-stamps, writes, compresses and flushes (zstd releases the GIL), so recording never delays a control
-callback of the same process. :meth:`Recorder.close` (on destruction, after SIGINT/SIGTERM through
+stamps, writes, compresses and flushes (zstd releases the GIL), or with ``writer: process`` hands the
+queue in batches to a writer process that does it (~1 us a message here instead of ~8 us under the
+process's GIL), so recording never delays a control callback of the same process. :meth:`Recorder.close` (on destruction, after SIGINT/SIGTERM through
 ``run_nodes``) drains the queue - every message received so far - and finishes the bag.
 """
 from __future__ import annotations
@@ -50,9 +53,9 @@ from fivebar_msgs_py.intra_process import BusSubscription, bus_for
 from fivebar_msgs_py.node_tools import (ParameterRefused, ParameterSpec, declare_parameters, run_nodes,
                                         yaml_mapping_problem)
 
-from ..bag import cdr
 from ..bag.definitions import message_class, type_hash, type_hash_from_endpoint
-from ..bag.writer import CELL_METADATA, COMPRESSIONS, LOG_TIMES, BagWriter
+from ..bag.sink import EntryWriter, ProcessSink
+from ..bag.writer import CELL_METADATA, COMPRESSIONS, LOG_TIMES, BagWriter, qos_to_dict
 
 #: Index of the stamp inside the Float64MultiArray payload of each array topic.
 ARRAY_STAMP_INDEX = {layout.COMMAND: layout.COMMAND_FIELDS.index("state_stamp_ns"),
@@ -68,8 +71,8 @@ ARRAY_STAMP_INDEX = {layout.COMMAND: layout.COMMAND_FIELDS.index("state_stamp_ns
 MATCH_STATUS = layout.RECORDER_MATCH_STATUS
 MATCH_REPORT_PERIOD_S = 0.1
 
-#: MCAP times are uint64 ns; a message stamp outside [0, 2**63) (negative sec, garbage) is not used as one.
-MCAP_TIME_LIMIT_NS = 1 << 63
+#: Where the bag is written (parameter ``writer``): a thread, or a writer process (fivebar_control.bag.sink).
+WRITERS = ("thread", "process")
 
 
 def _check_topics(value) -> str | None:
@@ -93,6 +96,8 @@ SPECS = (
                   read_only=True, check=yaml_mapping_problem),
     ParameterSpec("log_time", "auto", "clock of the log times (auto: sim for lock-step metadata)",
                   choices=("auto",) + LOG_TIMES, read_only=True),
+    ParameterSpec("writer", "thread", "where the bag is written: a thread of this process, or a writer "
+                  "process (when the control path shares this process)", choices=WRITERS, read_only=True),
 )
 
 
@@ -131,13 +136,19 @@ class Recorder(Node):
         meta.setdefault("recorder_node", self.get_fully_qualified_name())
         self.path = os.path.abspath(path)
         self.log_time = log_clock(values["log_time"], meta)
-        self._writer = BagWriter(self.path, flush_period_s=values["flush_period_s"], compression=values["compression"],
-                                 metadata={CELL_METADATA: meta}, log_time=self.log_time)
+        options = dict(flush_period_s=values["flush_period_s"], compression=values["compression"],
+                       metadata={CELL_METADATA: meta}, log_time=self.log_time)
+        if values["writer"] == "process":
+            self._writer, self._sink = None, ProcessSink(self.path, **options)
+        else:
+            self._writer, self._sink = BagWriter(self.path, **options), None
+            self._entries = EntryWriter(self._writer)
+        self.flush_period_s = values["flush_period_s"]
+        self._finished = False
         self.message_counts: dict[str, int] = {}
         self._queue: collections.deque = collections.deque()
         self._wake = threading.Event()
         self._closing = False
-        self._sim_now = 0
         self._subs = []
         for rel in values["topics"]:
             type_name = layout.ALL_MESSAGE_TYPES[rel]
@@ -196,7 +207,7 @@ class Recorder(Node):
         profiles, hashes = [], []
         try:
             for info in self.get_publishers_info_by_topic(topic):
-                profiles.append(info.qos_profile)
+                profiles.append(qos_to_dict(info.qos_profile))
                 h = type_hash_from_endpoint(info)
                 if h:
                     hashes.append(h)
@@ -207,59 +218,59 @@ class Recorder(Node):
 
     # ---- the writer thread -------------------------------------------------------------------------
     def _drain(self, yield_gil: bool = False) -> None:
-        """Write the queued messages; ``yield_gil``: let the executor's thread run after each one (a
-        thread holding the GIL keeps it up to the switch interval, 5 ms, otherwise)."""
-        writer, queue, stamp_of, sim = self._writer, self._queue, cdr.source_stamp_ns, self.log_time == "sim"
+        """Write the queued messages, or hand them to the writer process in one batch; ``yield_gil``:
+        let the executor's thread run after each one written here (a thread holding the GIL keeps it up
+        to the switch interval, 5 ms, otherwise)."""
+        queue = self._queue
+        if self._sink is not None:
+            self._sink.send([queue.popleft() for _ in range(len(queue))])
+            return
+        put = self._entries.put
         while queue:
             if yield_gil:
                 time.sleep(0)
-            topic, type_name, extra, data, now = queue.popleft()
-            if now is None:                    # a registration: (topic, type, profiles, hash, None)
-                writer.add_topic(topic, type_name, qos_profiles=extra, topic_type_hash=data)
-                continue
-            stamp = stamp_of(type_name, data, extra)
-            if stamp is not None and not 0 <= stamp < MCAP_TIME_LIMIT_NS:
-                stamp = None                   # a hostile or broken stamp is no time: the receive clock
-            if sim:
-                if stamp is not None and stamp > self._sim_now:
-                    self._sim_now = stamp
-                log = self._sim_now if stamp is None else stamp
-            else:
-                log = now
-            writer.write(topic, data, log, log if stamp is None else stamp)
+            put(queue.popleft())
 
     def _write_loop(self) -> None:
         try:
             while not self._closing:
-                self._wake.wait(self._writer.flush_period_s / 4.0)
+                self._wake.wait(self.flush_period_s / 4.0)
                 self._wake.clear()
                 self._drain(yield_gil=True)
-                self._writer.maybe_flush()
-        except OSError as exc:   # a full or vanished disk: say so once, stop receiving
+                if self._writer is not None:
+                    self._writer.maybe_flush()
+        except OSError as exc:   # a full or vanished disk, a dead writer process: say so once, stop receiving
             self._closing = True
             self.get_logger().error(f"writing {self.path} failed ({exc}); recording stopped")
 
     def _on_change(self, name: str, value) -> None:
         if name == "flush_period_s":
-            self._writer.flush_period_s = float(value)
+            self.flush_period_s = float(value)
+            if self._sink is not None:
+                self._sink.set_flush_period(self.flush_period_s)
+            else:
+                self._writer.flush_period_s = self.flush_period_s
             self._wake.set()
 
     # ---- end ---------------------------------------------------------------------------------
     def close(self) -> None:
         """Write every message received so far and finish the file (summary and index). Idempotent;
         later messages are dropped."""
-        if self._writer.finished:
+        if self._finished:
             return
-        self._closing = True
+        self._finished = self._closing = True
         self._wake.set()
         self._thread.join()
         try:
             self._drain()
-            self._writer.finish()
+            if self._sink is not None:
+                total = self._sink.finish()
+            else:
+                self._writer.finish()
+                total = sum(self._writer.message_counts.values())
         except OSError as exc:
             print(f"[recorder] finishing {self.path} failed ({exc})", file=sys.stderr)
             return
-        total = sum(self._writer.message_counts.values())
         text = f"wrote {total} messages to {self.path}"
         if self.context.ok():
             self.get_logger().info(text)

@@ -1,0 +1,128 @@
+"""Where a recorder's queued messages are written: here (:class:`EntryWriter` on a :class:`.BagWriter`), or
+in a writer process (:class:`ProcessSink`, ``python -m fivebar_control.bag.sink``). ROS-free.
+
+Queue entries, as the recorder's callbacks make them: a registration ``(topic, type, qos mappings,
+type hash, None)`` or a message ``(topic, type, stamp field index or None, CDR bytes, receive time [ns])``.
+
+Why a process: writing costs ~8 us of Python a message (the stamp, mcap's records, compression), about
+a hundred microseconds of every period of a lock-step cell that records in its own process; under
+that process's GIL it lands between the control path's callbacks. The writer process does it on the other
+core; the recorder's writer thread only pickles batches into a pipe (~1 us a message, the write itself
+without the GIL). A full pipe blocks that thread, never a control callback, and nothing is dropped. The
+process finishes the bag when its input ends, also when the recorder's process died (the pipe closes),
+and ignores SIGINT/SIGTERM (a terminal's Ctrl-C reaches the whole group: the recorder decides).
+"""
+from __future__ import annotations
+
+import json
+import pickle
+import signal
+import struct
+import subprocess
+import sys
+
+from . import cdr
+from .writer import BagWriter
+
+#: MCAP times are uint64 ns; a message stamp outside [0, 2**63) (negative sec, garbage) is not used as one.
+MCAP_TIME_LIMIT_NS = 1 << 63
+_FRAME = struct.Struct("<I")
+
+
+class EntryWriter:
+    """Queue entries into a BagWriter: log time = receive time, or in sim mode the message's stamp
+    (else the latest stamp seen); publish time = the stamp, else the log time."""
+
+    def __init__(self, writer: BagWriter):
+        self.writer = writer
+        self.sim = writer.log_time == "sim"
+        self.sim_now = 0
+
+    def put(self, entry: tuple) -> None:
+        topic, type_name, extra, data, now = entry
+        if now is None:                        # a registration: (topic, type, profiles, hash, None)
+            self.writer.add_topic(topic, type_name, qos_profiles=extra, topic_type_hash=data)
+            return
+        stamp = cdr.source_stamp_ns(type_name, data, extra)
+        if stamp is not None and not 0 <= stamp < MCAP_TIME_LIMIT_NS:
+            stamp = None                       # a hostile or broken stamp is no time: the receive clock
+        if self.sim:
+            if stamp is not None and stamp > self.sim_now:
+                self.sim_now = stamp
+            log = self.sim_now if stamp is None else stamp
+        else:
+            log = now
+        self.writer.write(topic, data, log, log if stamp is None else stamp)
+
+
+class ProcessSink:
+    """A writer process for one bag (BagWriter's arguments); :meth:`send` batches of entries, then
+    :meth:`finish`. A dead writer process makes :meth:`send` raise OSError."""
+
+    def __init__(self, path: str, *, flush_period_s: float, compression: str, metadata: dict, log_time: str):
+        options = {"path": path, "flush_period_s": flush_period_s, "compression": compression,
+                   "metadata": metadata, "log_time": log_time}
+        self._proc = subprocess.Popen([sys.executable, "-m", __name__, json.dumps(options)],
+                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+        self.flush_period_s = float(flush_period_s)
+
+    def _frame(self, obj) -> None:
+        blob = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+        self._proc.stdin.write(_FRAME.pack(len(blob)) + blob)
+        self._proc.stdin.flush()
+
+    def send(self, entries: list) -> None:
+        """Entries to write (an empty batch lets the process flush a quiet chunk on time)."""
+        self._frame(entries)
+
+    def set_flush_period(self, seconds: float) -> None:
+        self.flush_period_s = float(seconds)
+        self._frame(("flush_period_s", self.flush_period_s))
+
+    def finish(self, timeout_s: float = 120.0) -> int:
+        """End the input; the process finishes the bag. Returns the messages written; OSError when the
+        process failed (its error is on stderr)."""
+        out, _ = self._proc.communicate(timeout=timeout_s)
+        if self._proc.returncode != 0:
+            raise OSError(f"the bag's writer process exited with code {self._proc.returncode}")
+        return int(json.loads(out)["messages"])
+
+
+def _read_exact(stream, n: int) -> bytes | None:
+    data = stream.read(n)
+    return data if len(data) == n else None
+
+
+def main(argv: list[str]) -> int:
+    """The writer process: frames (uint32 length + pickle) on stdin until it ends, then finish; prints
+    {"messages": N} on stdout."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    options = json.loads(argv[1])
+    writer = BagWriter(options["path"], flush_period_s=options["flush_period_s"], compression=options["compression"],
+                       metadata=options["metadata"], log_time=options["log_time"])
+    entries = EntryWriter(writer)
+    stdin = sys.stdin.buffer
+    try:
+        while True:
+            head = _read_exact(stdin, _FRAME.size)
+            blob = _read_exact(stdin, _FRAME.unpack(head)[0]) if head is not None else None
+            if blob is None:                   # the input ended (or the recorder's process is gone)
+                break
+            obj = pickle.loads(blob)
+            if isinstance(obj, tuple) and obj[0] == "flush_period_s":
+                writer.flush_period_s = obj[1]
+            else:
+                for entry in obj:
+                    entries.put(entry)
+            writer.maybe_flush()
+        writer.finish()
+    except OSError as exc:                     # a full or vanished disk
+        print(f"[recorder writer] writing {options['path']} failed ({exc})", file=sys.stderr)
+        return 1
+    print(json.dumps({"messages": sum(writer.message_counts.values())}), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv))
