@@ -189,3 +189,33 @@ def test_faults_realtime_one_process_stalled_whole_cell_zeroes_the_torque_and_re
     assert np.all(np.abs(record.command[last + 1:]) < limit), "the catch-up saturated"
     assert run.summary["saturated_periods"] == 0
     assert run.summary["crossings_done"] == run.summary["crossings_planned"]
+
+
+def test_faults_realtime_one_process_dead_recorder_ends_the_run_and_leaves_the_bag_so_far(tmp_path):
+    """One process, real time: the recorder runs in its own process; SIGKILLed mid-run it is not restarted
+    (a new one would refuse the bag), so the run ends within a second with NodeFailure naming it, as
+    across processes (the summary would otherwise be computed from a bag that stopped early: measured,
+    "0/8 crossings" from the 38 periods it held); what the bag holds stays readable, no node process is left."""
+    from fivebar_control.supervision import NodeFailure
+    bag = tmp_path / "one.mcap"
+    out = {}
+
+    def target():
+        try:
+            out["run"] = run_cell(str(scenario(tmp_path, 4.0)), "realtime", bag=bag, timeout_s=120.0)
+        except BaseException as exc:  # noqa: BLE001 - checked in the test thread
+            out["error"], out["at"] = exc, time.monotonic()
+    thread = threading.Thread(target=target)
+    thread.start()
+    recorder = node_process("recorder")
+    t_end = time.monotonic() + 60.0
+    while not (bag.exists() and bag.stat().st_size > 20_000) and time.monotonic() < t_end:
+        time.sleep(0.05)
+    killed_at = time.monotonic()
+    recorder.send_signal(signal.SIGKILL)
+    thread.join(timeout=60.0)
+    assert isinstance(out.get("error"), NodeFailure) and "recorder" in str(out["error"]), out
+    assert out["at"] - killed_at < 3.0, "the run went on without its recorder"
+    record, info = read_run(bag)
+    assert len(record) > 0 and not info.complete
+    assert not [p for p in psutil.Process().children(recursive=True) if "__node:=" in " ".join(p.cmdline())]

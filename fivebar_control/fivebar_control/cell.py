@@ -58,6 +58,9 @@ OUT_OF_PROCESS_WATCHERS = ("mechanism_publisher", "recorder")
 #: Nodes a --processes cell restarts when they die (the plant's watchdog holds the robot meanwhile);
 #: a new plant would restart the physics and a new recorder would refuse the existing bag.
 RESTARTABLE = ("trajectory_generator", "ctc_controller", "vc_controller", "supervisor")
+#: How often a one-process cell looks at its watcher processes [s] (a dead one ends the run, as across
+#: processes: neither the recorder nor the drawing is restarted).
+WATCHER_POLL_PERIOD_S = 0.1
 #: Nodes with a file to finalise when their cell dies: they get SIGTERM, the others SIGKILL (supervision).
 FINALISING_NODES = ("recorder",)
 #: A dead node is restarted no sooner than this after its death [s] (ProcessSupervisor): a subscriber
@@ -271,8 +274,12 @@ def _run_in_process(scenario: Scenario, params: dict[str, dict], mode: str, exec
             plant, recorder = nodes["plant"], nodes.get("recorder")
             limit = timeout_s if timeout_s is not None else run_timeout_s(scenario, "one process")
             t_end = time.monotonic() + limit
-            spin_until(ex, context, lambda: plant.finished or stop.requested or time.monotonic() > t_end,
-                       timeout_s=0.01)
+            poll_watchers = watchers.poller(WATCHER_POLL_PERIOD_S)
+
+            def done() -> bool:
+                poll_watchers()             # a dead watcher process ends the run (NodeFailure)
+                return plant.finished or stop.requested or time.monotonic() > t_end
+            spin_until(ex, context, done, timeout_s=0.01)
             if not plant.finished and not stop.requested:
                 raise TimeoutError(f"the cell did not finish the scenario within {limit:.0f} s "
                                    f"(plant at t = {plant.plant.time_s:.3f} s)")

@@ -135,6 +135,18 @@ class ProcessSupervisor:
                 exit_.restarted_after_s = now - self._t0 - exit_.time_s
                 self._spawn(name)
 
+    def poller(self, period_s: float) -> Callable[[], None]:
+        """A check to call as often as wanted (a spin loop's every turn): :meth:`poll` at most every
+        ``period_s``, so a death the run cannot survive raises NodeFailure."""
+        due = [time.monotonic()]
+
+        def check() -> None:
+            now = time.monotonic()
+            if now >= due[0]:
+                due[0] = now + period_s
+                self.poll()
+        return check
+
     def pids(self) -> dict[str, int]:
         return {name: p.pid for name, p in self.procs.items()}
 
