@@ -17,7 +17,7 @@ shared-memory port): 12 of 12; ``--udp-only`` with SIGKILL: 8 of 8 and 5 of 6; `
 with SIGKILL: 8 of 8, with Fast DDS's 20 s participant lease as with a 3 s one (so the restart need not
 wait for the dead participant to be dropped, only a few seconds: fivebar_control.cell.MIN_RESTART_DELAY_S).
 ``--clean-shm`` (the killed subscriber's segment and port files removed before the restart): 4 of 8, no
-better: the files left behind are not what loses the restarted reader (the cell removes them anyway,
+better: the files left behind are not what loses the restarted reader (the cell removes the segments,
 they hold tmpfs memory: fivebar_msgs_py.dds.shm). So the shared-memory transport right after a SIGKILLed participant is what loses the restarted reader: the killed-CTC recovery
 of the per-node cell (tests/test_faults_cell.py, xfail), where the restarted controller is matched but
 gets no samples, and where once a surviving writer (the plant) blocked for good inside Fast DDS
@@ -36,7 +36,7 @@ import time
 from pathlib import Path
 
 from fivebar_msgs_py.dds import PROFILE
-from fivebar_msgs_py.dds.shm import remove_zombie_files
+from fivebar_msgs_py.dds.shm import remove_zombie_segments
 
 PUBLISHER = """
 import time, rclpy
@@ -84,6 +84,26 @@ def main_thread_cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def remove_zombie_ports(directory: Path = Path("/dev/shm")) -> int:
+    """The ports whose listener lock nobody holds, with their mutex (the rule of ``fastdds shm clean``);
+    the cell does not do this (a port number comes back with the next participant)."""
+    import fcntl
+    import re
+    removed = 0
+    for name in os.listdir(directory):
+        if not re.match(r"^fastrtps_port\d{1,5}(_el|_sl)$", name):
+            continue
+        try:
+            with open(directory / name, "ab") as f:
+                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            continue
+        for p in (directory / name[:-3], directory / name, directory / f"sem.{name[:-3]}_mutex"):
+            p.unlink(missing_ok=True)
+        removed += 1
+    return removed
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--trials", type=int, default=10)
@@ -93,8 +113,8 @@ def main() -> int:
     ap.add_argument("--restart-delay", type=float, default=0.0, help="seconds between the end and the restart")
     ap.add_argument("--profile", default=None, help="Fast DDS profile (default: the cell's)")
     ap.add_argument("--clean-shm", action="store_true",
-                    help="remove the killed subscriber's shared-memory files before the restart "
-                         "(fivebar_msgs_py.dds.shm.remove_zombie_files)")
+                    help="remove the killed subscriber's shared-memory segment and ports before the restart "
+                         "(segments: fivebar_msgs_py.dds.shm; ports as Fast DDS's `fastdds shm clean`)")
     args = ap.parse_args()
     env = dict(os.environ, ROS_DOMAIN_ID=os.environ.get("ROS_DOMAIN_ID", "69"))
     with tempfile.TemporaryDirectory() as tmp:
@@ -118,7 +138,8 @@ def main() -> int:
                 victim.wait()
                 time.sleep(args.restart_delay)
                 if args.clean_shm:
-                    print(f"  {remove_zombie_files(min_age_s=0.0)}", flush=True)
+                    print(f"  {remove_zombie_segments(min_age_s=0.0)}; {remove_zombie_ports()} zombie ports removed",
+                          flush=True)
                 cpu0 = main_thread_cpu_s(publisher.pid)
                 restarted = subprocess.run([sys.executable, "-c", SUBSCRIBER, str(RECEIVE_S)], env=env,
                                            capture_output=True, text=True, timeout=60)

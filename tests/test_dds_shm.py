@@ -1,4 +1,5 @@
-"""Fast DDS shared-memory files of killed participants are found and removed; those of live ones never."""
+"""Fast DDS shared-memory segments of killed participants are found and removed; those of live ones never,
+and ports never."""
 from __future__ import annotations
 
 import fcntl
@@ -9,7 +10,7 @@ import sys
 import time
 
 from fivebar_msgs_py.dds import shm
-from fivebar_msgs_py.dds.shm import remove_zombie_files
+from fivebar_msgs_py.dds.shm import remove_zombie_segments
 
 OLD = time.time() - 60.0
 
@@ -21,19 +22,18 @@ def _files(directory, *names, age=OLD):
         os.utime(p, (age, age))
 
 
-def test_unlocked_old_files_go_locked_or_young_ones_stay(tmp_path):
-    live, dead, young = "fastrtps_" + "a" * 16, "fastrtps_" + "b" * 16, "fastrtps_" + "c" * 16
-    _files(tmp_path, live, live + "_el", dead, dead + "_el", "fastrtps_port7411", "fastrtps_port7411_el",
-           "sem.fastrtps_port7411_mutex", "fastrtps_port7412", "fastrtps_port7412_sl", "unrelated_el")
+def test_unlocked_old_segments_go_locked_or_young_ones_and_ports_stay(tmp_path):
+    live, shared, dead, young = ("fastrtps_" + c * 16 for c in "abcd")
+    ports = ["fastrtps_port7411", "fastrtps_port7411_el", "sem.fastrtps_port7411_mutex"]
+    _files(tmp_path, live, live + "_el", shared, shared + "_sl", dead, dead + "_el", *ports, "unrelated_el")
     _files(tmp_path, young, young + "_el", age=time.time())
-    with open(tmp_path / (live + "_el"), "rb") as held, open(tmp_path / "fastrtps_port7412_sl", "rb") as shared:
+    with open(tmp_path / (live + "_el"), "rb") as held, open(tmp_path / (shared + "_sl"), "rb") as held_shared:
         fcntl.flock(held, fcntl.LOCK_EX)            # a live participant holds its segment's lock
-        fcntl.flock(shared, fcntl.LOCK_SH)          # and a port's shared lock
-        result = remove_zombie_files(tmp_path, min_age_s=shm.MIN_AGE_S)
+        fcntl.flock(held_shared, fcntl.LOCK_SH)     # a shared lock counts as held too
+        result = remove_zombie_segments(tmp_path, min_age_s=shm.MIN_AGE_S)
     left = sorted(p.name for p in tmp_path.iterdir())
-    assert left == sorted([live, live + "_el", young, young + "_el", "fastrtps_port7412", "fastrtps_port7412_sl",
-                           "unrelated_el"])
-    assert (result.segments_removed, result.ports_removed, result.in_use) == (1, 1, 3)
+    assert left == sorted([live, live + "_el", shared, shared + "_sl", young, young + "_el", *ports, "unrelated_el"])
+    assert (result.segments_removed, result.in_use) == (1, 3)
 
 
 def test_a_killed_participant_leaves_files_that_are_removed_and_a_live_one_keeps_its_own(tmp_path):
@@ -63,20 +63,11 @@ def test_a_killed_participant_leaves_files_that_are_removed_and_a_live_one_keeps
         assert theirs <= set(os.listdir(shm.SHM_DIR)), "SIGKILL removed the files: nothing to clean"
         live = {n for n in os.listdir(shm.SHM_DIR) if shm._SEGMENT_LOCK.match(n) and shm._locked(shm.SHM_DIR / n)}
         assert live, "this process's participant holds no segment lock"
-        result = remove_zombie_files(min_age_s=0.0)
+        result = remove_zombie_segments(min_age_s=0.0)
         left = set(os.listdir(shm.SHM_DIR))
-        assert not {n for n in theirs if n.startswith(("fastrtps_", "sem.fastrtps_"))} & left
+        assert not {n for n in theirs if shm._SEGMENT_LOCK.match(n) or shm._SEGMENT_LOCK.match(n + "_el")} & left
         assert live <= left, "a live participant's segment was removed"
         assert result.segments_removed >= 1 and result.in_use >= len(live)
         node.destroy_node()
     finally:
         rclpy.try_shutdown(context=ours)
-
-
-def test_ports_stay_when_asked(tmp_path):
-    dead = "fastrtps_" + "d" * 16
-    _files(tmp_path, dead, dead + "_el", "fastrtps_port7413", "fastrtps_port7413_el", "sem.fastrtps_port7413_mutex")
-    result = remove_zombie_files(tmp_path, ports=False)
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["fastrtps_port7413", "fastrtps_port7413_el",
-                                                           "sem.fastrtps_port7413_mutex"]
-    assert (result.segments_removed, result.ports_removed) == (1, 0)

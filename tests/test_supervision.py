@@ -73,7 +73,7 @@ def test_supervision_removes_the_shared_memory_files_a_killed_node_leaves(tmp_pa
         left = set(os.listdir(shm.SHM_DIR))
         unlocked_now = {n for n in locked & left if not shm._locked(shm.SHM_DIR / n)}
         assert not unlocked_now, f"the killed node's lock files are still there: {unlocked_now}"
-        assert procs.report()["dds_shm_zombies_removed"]["segments"] >= 1
+        assert procs.report()["dds_shm_zombie_segments_removed"] >= 1
         poll_until(procs, lambda: procs.restarts["node"] == 1)
     finally:
         procs.stop()

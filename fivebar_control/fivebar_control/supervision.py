@@ -33,7 +33,7 @@ import sys
 import time
 from typing import Callable
 
-from fivebar_msgs_py.dds.shm import remove_zombie_files
+from fivebar_msgs_py.dds.shm import remove_zombie_segments
 from fivebar_msgs_py.realtime import CELL_PID_VARIABLE
 
 #: Prefix of a child's ``python -c`` code: signals ignored until run_nodes takes them over, and the
@@ -89,7 +89,7 @@ class ProcessSupervisor:
         self.exits: list[NodeExit] = []
         self._due: dict[str, float] = {}           # node -> monotonic time of its restart
         self._t0 = time.monotonic()
-        self.shm_removed = {"segments": 0, "ports": 0}
+        self.shm_segments_removed = 0
 
     def start(self) -> None:
         self._t0 = time.monotonic()
@@ -97,13 +97,12 @@ class ProcessSupervisor:
         for name in self.commands:
             self._spawn(name)
 
-    def _remove_zombie_shm(self, ports: bool = True) -> None:
-        """Fast DDS shared-memory files of participants that are gone (a SIGKILLed node leaves its own):
-        removed, counted and said (fivebar_msgs_py.dds.shm); ``ports`` only while no child runs."""
-        result = remove_zombie_files(ports=ports)
-        self.shm_removed["segments"] += result.segments_removed
-        self.shm_removed["ports"] += result.ports_removed
-        if result.segments_removed or result.ports_removed:
+    def _remove_zombie_shm(self) -> None:
+        """Fast DDS shared-memory segments of participants that are gone (a SIGKILLed node leaves its
+        own): removed, counted and said (fivebar_msgs_py.dds.shm)."""
+        result = remove_zombie_segments()
+        self.shm_segments_removed += result.segments_removed
+        if result.segments_removed:
             self.log(str(result))
 
     def _spawn(self, name: str) -> None:
@@ -117,7 +116,7 @@ class ProcessSupervisor:
                 continue
             self.exits.append(NodeExit(name, now - self._t0, proc.returncode))
             if proc.returncode < 0:         # killed by a signal: its shared-memory files stay behind
-                self._remove_zombie_shm(ports=False)
+                self._remove_zombie_shm()
             if name not in self.restartable or self.restarts[name] >= self.max_restarts or \
                     proc.returncode == REFUSED_EXIT_CODE:
                 why = "may not be restarted" if name not in self.restartable else \
@@ -181,4 +180,4 @@ class ProcessSupervisor:
             down[e.node] = down.get(e.node, 0.0) + (e.restarted_after_s or 0.0)
         return {"restarts": {n: k for n, k in self.restarts.items() if k},
                 "node_exits": [dataclasses.asdict(e) for e in self.exits],
-                "node_downtime_s": down, "dds_shm_zombies_removed": dict(self.shm_removed)}
+                "node_downtime_s": down, "dds_shm_zombie_segments_removed": self.shm_segments_removed}
