@@ -65,6 +65,11 @@ class ProcessSink:
         self._proc = subprocess.Popen([sys.executable, "-m", __name__, json.dumps(options)],
                                       stdin=subprocess.PIPE, stdout=subprocess.PIPE)
         self.flush_period_s = float(flush_period_s)
+        # the bag exists (its header and metadata written) before the recorder subscribes: start-up
+        # imports take ~1 s without cached bytecode, and an unwritable path fails here, not later
+        if self._proc.stdout.readline().strip() != b'{"ready": true}':
+            self._proc.wait(timeout=10.0)
+            raise OSError(f"the bag's writer process did not open {path} (exit code {self._proc.returncode})")
 
     def _frame(self, obj) -> None:
         blob = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
@@ -102,6 +107,7 @@ def main(argv: list[str]) -> int:
     writer = BagWriter(options["path"], flush_period_s=options["flush_period_s"], compression=options["compression"],
                        metadata=options["metadata"], log_time=options["log_time"])
     entries = EntryWriter(writer)
+    print(json.dumps({"ready": True}), flush=True)
     stdin = sys.stdin.buffer
     try:
         while True:
