@@ -121,7 +121,7 @@ def test_faults_realtime_watchdog_zeroes_the_torque_and_the_cell_recovers(tmp_pa
     samples = stamps(run.bag_path, layout.JOINT_STATES)
     runs = [(a, b) for a, b in zero_torque_runs(record.applied_torque) if samples[b] >= fault_ns]
     assert runs, "the watchdog never zeroed the torque after the fault"
-    first, last = runs[0]
+    last = runs[0][1]
     # zero torque exactly WATCHDOG_PERIODS + d periods after the sample its last on-time command answered
     # (the plant's fault log, in sample indices: the emulated robot's time, stamps on the 1 ms grid from
     # sample 0), and the bag shows that: the held command on every recorded sample from the one it was
@@ -129,13 +129,21 @@ def test_faults_realtime_watchdog_zeroes_the_torque_and_the_cell_recovers(tmp_pa
     # integrates several periods and publishes only the last sample)
     d = 2
     index = (samples - samples[0]) // 1_000_000
-    zero, answered = next((z, a) for z, a in fault_log(run.summary["loop"]["watchdog_fault_log"])
-                          if index[first - 1] < z <= index[first])
-    print(f"torque zero from sample {zero} (first recorded zero: {index[first]}), {zero - answered} periods "
-          f"after the sample of the last on-time answer; {last - first + 1} recorded samples at zero")
-    assert zero - answered == WATCHDOG_PERIODS + d
-    held = (index >= answered + d) & (index < zero)
-    assert np.all(record.applied_torque[held] != 0.0), "the last command was not held until the fault"
+    log = fault_log(run.summary["loop"]["watchdog_fault_log"])      # the latest faults of the run
+    checked = 0
+    for a, _ in runs:
+        entry = next(((z, v) for z, v in log if a > 0 and index[a - 1] < z <= index[a]), None)
+        if entry is None:               # a fault older than the log's latest
+            continue
+        zero, answered = entry
+        if not checked:
+            print(f"torque zero from sample {zero} (first recorded zero: {index[a]}), {zero - answered} periods "
+                  f"after the sample of the last on-time answer; {len(runs)} zero-torque runs after the fault")
+        assert zero - answered == WATCHDOG_PERIODS + d
+        held = (index >= answered + d) & (index < zero)
+        assert np.all(record.applied_torque[held] != 0.0), "the last command was not held until the fault"
+        checked += 1
+    assert checked, f"no zero-torque run after the fault is in the plant's fault log {log}"
     # the controllers came back and the catch-up stayed inside the torque limit
     assert last < len(record) - 10 and np.any(record.applied_torque[last + 1:] != 0.0)
     limit = np.array(load_scenario(str(tmp_path / "faults.yaml")).plant_params.torque_limit_Nm)

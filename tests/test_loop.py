@@ -222,6 +222,6 @@ def test_fault_log_names_the_zeroed_sample_and_the_last_answer_applied_before_it
     zero = [k for k, tau in enumerate(effort) if tau == (0.0, 0.0) and k >= d]
     assert zero[0] == 9 + d + n and effort[zero[0] - 1] == (0.1 + 9, 0.0)
     first_after_recovery = 24 + d + n
-    assert s.fault_log == [(9 + d + n, 9), (first_after_recovery, 24)]
+    assert list(s.fault_log) == [(9 + d + n, 9), (first_after_recovery, 24)]
     assert zero == list(range(9 + d + n, 20 + d)) + list(range(first_after_recovery, len(effort)))
     assert s.summary()["watchdog_fault_log"] == f"{9 + d + n}:9 {first_after_recovery}:24"

@@ -34,7 +34,8 @@ LOOP_SUMMARY_KEYS = ("pipeline_periods", "deadlines", "missed_deadlines", "deadl
                      "jitter_p50_s", "jitter_p99_s", "jitter_max_s", "watchdog_faults", "watchdog_recoveries",
                      "watchdog_missed_periods", "watchdog_fault_log", "rejected_commands", "steps", "stepping_wall_s",
                      "scheduling")
-#: Watchdog faults a run's log keeps (StepScheduler.fault_log), the first ones.
+#: Watchdog faults a run's log keeps (StepScheduler.fault_log), the latest ones (a storm of faults would
+#: otherwise fill it before the one that matters).
 FAULT_LOG_LENGTH = 32
 
 
@@ -217,9 +218,9 @@ class StepScheduler:
         self.wait_since_ns = 0          # lock-step: wall time the plant started waiting for its command
         self.stop_steps: int | None = None   # periods of the whole run (None: no end)
         self.last_on_time_index = -1    # sample answered by the latest command applied on time
-        #: per watchdog fault (the first FAULT_LOG_LENGTH): (index of the first sample whose applied torque
+        #: per watchdog fault (the latest FAULT_LOG_LENGTH): (index of the first sample whose applied torque
         #: is the fault's zero, index of the sample the last on-time command before it answered)
-        self.fault_log: list[tuple[int, int]] = []
+        self.fault_log: collections.deque[tuple[int, int]] = collections.deque(maxlen=FAULT_LOG_LENGTH)
 
     def stop_at(self, stop_time_s: float) -> None:
         """The run ends with the sample at ``stop_time_s`` (to half a period; 0: no end) [s]: no period
@@ -291,7 +292,7 @@ class StepScheduler:
             return (0.0, 0.0)
         w, was_fault = self.watchdog, self.watchdog.fault
         tau = w.torque_for_period(fresh)
-        if w.fault and not was_fault and len(self.fault_log) < FAULT_LOG_LENGTH:
+        if w.fault and not was_fault:
             self.fault_log.append((self.steps, self.last_on_time_index))   # sample `steps` carries this torque
         return tau
 
