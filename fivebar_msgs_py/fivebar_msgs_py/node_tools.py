@@ -175,6 +175,16 @@ class PathLogger:
             self._LEVELS[level](self.node.get_logger(), text())
 
 
+def subscribe_serialized(node: Node, msg_type, topic: str, callback: Callable[[bytes], None],
+                         qos_profile) -> Subscription | BusSubscription:
+    """``callback(cdr_bytes)`` for every sample of ``topic``: from the context's intra-process bus when it
+    carries the topic (fivebar_msgs_py.intra_process), else a raw DDS subscription."""
+    bus = bus_for(node.context, topic)
+    if bus is not None:
+        return bus.subscribe(node.resolve_topic_name(topic), node.get_name(), callback)
+    return node.create_subscription(msg_type, topic, callback, qos_profile, raw=True)
+
+
 class InputGuard:
     """The one way a node of the cell subscribes: every sample arrives serialized and is handled inside
     a guard. Whatever the handler cannot use (undecodable bytes, wrong sizes, non-finite values, a state
@@ -208,10 +218,7 @@ class InputGuard:
                 handle(data)
             except Exception as exc:  # noqa: BLE001 - any input must not kill the node: refuse and count it
                 self.refuse(topic, exc)
-        bus = bus_for(self.node.context, topic)
-        if bus is not None:
-            return bus.subscribe(self.node.resolve_topic_name(topic), self.node.get_name(), callback)
-        return self.node.create_subscription(msg_type, topic, callback, qos_profile, raw=True)
+        return subscribe_serialized(self.node, msg_type, topic, callback, qos_profile)
 
     def intra_process(self, topic: str) -> bool:
         """Whether this node takes ``topic`` from the intra-process bus (not from DDS)."""

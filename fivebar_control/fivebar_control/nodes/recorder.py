@@ -49,9 +49,9 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 
 from fivebar_msgs_py import layout, qos
-from fivebar_msgs_py.intra_process import BusSubscription, bus_for
+from fivebar_msgs_py.intra_process import BusSubscription
 from fivebar_msgs_py.node_tools import (ParameterRefused, ParameterSpec, declare_parameters, run_nodes,
-                                        yaml_mapping_problem)
+                                        subscribe_serialized, yaml_mapping_problem)
 
 from ..bag.definitions import message_class, type_hash, type_hash_from_endpoint
 from ..bag.sink import EntryWriter, ProcessSink
@@ -154,13 +154,9 @@ class Recorder(Node):
             type_name = layout.ALL_MESSAGE_TYPES[rel]
             profile = qos.RECORDER_LATCHED if rel == layout.PLANNED_PATH else qos.RECORDER
             state: dict = {}
-            bus = bus_for(self.context, rel)
-            if bus is not None:     # the samples of this process's nodes, in publish order, none dropped
-                sub = bus.subscribe(self.resolve_topic_name(rel), self.get_name(),
-                                    self._callback(rel, type_name, state))
-            else:
-                sub = self.create_subscription(message_class(type_name), rel, self._callback(rel, type_name, state),
-                                               profile, raw=True)
+            # over the bus: the samples of this process's nodes, in publish order, none dropped
+            sub = subscribe_serialized(self, message_class(type_name), rel, self._callback(rel, type_name, state),
+                                       profile)
             state["resolved"] = sub.topic_name
             self._subs.append(sub)
             self.message_counts[rel] = 0
