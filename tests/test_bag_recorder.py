@@ -137,26 +137,39 @@ def test_recorder_parameters(ctx, tmp_path):
 RECORDER_MAIN = "import sys; from fivebar_control.nodes.recorder import main; sys.exit(main(sys.argv[1:]))"
 
 
+def recorder_process(ctx, path, *parameters):
+    """The recorder's main() in its own process recording joint_states to ``path`` (flush 0.2 s, extra
+    ``name:=value`` parameters), and a joint_states publisher and executor in ``ctx``, spun until the
+    recorder has matched it and 0.3 s more: (process, publisher node, publisher, executor)."""
+    import subprocess
+    import sys
+    from sensor_msgs.msg import JointState
+    args = ["-p", f"path:={path}", "-p", "flush_period_s:=0.2", "-p", "topics:=[joint_states]"]
+    for p in parameters:
+        args += ["-p", p]
+    proc = subprocess.Popen([sys.executable, "-c", RECORDER_MAIN, "--ros-args", *args],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    node = rclpy.create_node("js_source", context=ctx)
+    pub = node.create_publisher(JointState, layout.JOINT_STATES, qos.STREAM)
+    ex = make_executor("events", ctx)
+    ex.add_node(node)
+    if not _spin(ex, ctx, lambda: pub.get_subscription_count() > 0, 15.0):
+        proc.kill()
+        node.destroy_node()
+        raise AssertionError("recorder did not start")
+    _spin(ex, ctx, lambda: False, 0.3)
+    return proc, node, pub, ex
+
+
 @pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM", "SIGKILL"])
 def test_recorder_process_stopped_or_killed(ctx, tmp_path, sig):
     """The recorder's main() in its own process: SIGINT and SIGTERM close the file with every message
     received (exit 0); SIGKILL loses at most ~a flush."""
     import os
     import signal
-    import subprocess
-    import sys
-    from sensor_msgs.msg import JointState
     path = tmp_path / "proc.mcap"
-    proc = subprocess.Popen([sys.executable, "-c", RECORDER_MAIN, "--ros-args", "-p", f"path:={path}",
-                             "-p", "flush_period_s:=0.2", "-p", "topics:=[joint_states]"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    node = rclpy.create_node("js_source", context=ctx)
-    pub = node.create_publisher(JointState, layout.JOINT_STATES, qos.STREAM)
-    ex = make_executor("events", ctx)
-    ex.add_node(node)
+    proc, node, pub, ex = recorder_process(ctx, path)
     try:
-        assert _spin(ex, ctx, lambda: pub.get_subscription_count() > 0, 15.0), "recorder did not start"
-        _spin(ex, ctx, lambda: False, 0.3)
         k, t_end = 0, time.monotonic() + 1.0
         while time.monotonic() < t_end:
             pub.publish(convert.joint_state_msg(k, [0.0] * 5, [0.0] * 5, (0.0, 0.0)))
@@ -185,20 +198,9 @@ def test_a_killed_recorder_s_writer_process_finishes_the_bag(ctx, tmp_path):
     """writer: process, the recorder's process SIGKILLed: its writer process sees its input end and
     finishes the bag (summary and index) with every message it was handed: a gap-free prefix."""
     import signal
-    import subprocess
-    import sys
-    from sensor_msgs.msg import JointState
     path = tmp_path / "killed.mcap"
-    proc = subprocess.Popen([sys.executable, "-c", RECORDER_MAIN, "--ros-args", "-p", f"path:={path}",
-                             "-p", "flush_period_s:=0.2", "-p", "topics:=[joint_states]", "-p", "writer:=process"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    node = rclpy.create_node("js_source", context=ctx)
-    pub = node.create_publisher(JointState, layout.JOINT_STATES, qos.STREAM)
-    ex = make_executor("events", ctx)
-    ex.add_node(node)
+    proc, node, pub, ex = recorder_process(ctx, path, "writer:=process")
     try:
-        assert _spin(ex, ctx, lambda: pub.get_subscription_count() > 0, 15.0), "recorder did not start"
-        _spin(ex, ctx, lambda: False, 0.3)
         for k in range(500):
             pub.publish(convert.joint_state_msg(k, [0.0] * 5, [0.0] * 5, (0.0, 0.0)))
             ex.spin_once(timeout_sec=0.002)
