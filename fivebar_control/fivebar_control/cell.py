@@ -336,7 +336,11 @@ def run_processes(scenario: Scenario, params: dict[str, dict], timeout_s: float 
 
     with node_processes(scenario, params, list(cell_nodes(scenario)), restartable=RESTARTABLE) as procs:
         context = Context()
-        rclpy.init(context=context, args=[])
+        # no /rosout writer (this monitor logs nothing there): seen once after a killed node, destroying it
+        # at shutdown deadlocked inside Fast DDS 2.14 (the event thread checking the dead peer's lease waited
+        # for the PDP mutex, held by a receive thread removing a writer proxy that waited for the event
+        # thread), holding rclpy's logging lock so that no later context in the process could start
+        rclpy.init(context=context, args=["--ros-args", "--disable-rosout-logs"])
         status: dict = {}
         with StopRequest() as stop:     # from here on SIGINT/SIGTERM (any number) end the run in order
             try:
