@@ -84,7 +84,9 @@ def fault_log(text: str) -> list[tuple[int, int]]:
 
 
 def zero_torque_runs(applied: np.ndarray) -> list[tuple[int, int]]:
-    """(first, last) sample index of every stretch of exactly zero applied torque (the watchdog's)."""
+    """(first, last) sample index of every stretch of exactly zero applied torque: the watchdog's, or the
+    controllers' own on a held pose with the robot at rest (the quantised readings give exactly zero error
+    and velocity: measured, the hold after a fault until the re-plan)."""
     zero = np.all(applied == 0.0, axis=1)
     edges = np.flatnonzero(np.diff(np.r_[0, zero.astype(int), 0]))
     return list(zip(edges[::2], edges[1::2] - 1))
@@ -188,9 +190,15 @@ def test_faults_realtime_one_process_stalled_whole_cell_zeroes_the_torque_and_re
     assert loop["watchdog_faults"] >= 1 and loop["watchdog_recoveries"] >= 1, loop
     record, _ = read_run(run.bag_path)
     samples = stamps(run.bag_path, layout.JOINT_STATES)
+    index = (samples - samples[0]) // 1_000_000
+    stalled_at = index[min(np.searchsorted(samples, out["fault_ns"]), len(samples) - 1)]
+    log = fault_log(loop["watchdog_fault_log"])
+    assert any(zero >= stalled_at for zero, _ in log), f"no watchdog fault after sample {stalled_at}: {log}"
     runs = [(a, b) for a, b in zero_torque_runs(record.applied_torque) if samples[b] >= out["fault_ns"]]
     assert runs, "the watchdog never zeroed the torque after the stall"
-    last = runs[-1][1]
+    # the first zero run after the stall is the watchdog's; later ones may be the controllers' own exact
+    # zero on a held pose at rest (CI: a later fault after the plan's end, then rest until the run ended)
+    last = runs[0][1]
     assert last < len(record) - 10 and np.any(record.applied_torque[last + 1:] != 0.0), "no command after the stall"
     limit = np.array(load_scenario(str(tmp_path / "faults.yaml")).plant_params.torque_limit_Nm)
     print(f"largest command after the stall {np.abs(record.command[last + 1:]).max(axis=0)} N m (limit {limit})")
