@@ -2,8 +2,8 @@
 
     .venv/bin/python bench/machine_floor.py [--seconds 3] [--rt-priority 40] [--language python c]
 
-A loop with no ROS and no work wakes at the real-time plant's poll points (a quarter period,
-``fivebar_sim.loop.REALTIME_POLLS_PER_PERIOD``) on absolute deadlines, at the given SCHED_FIFO priority
+A loop with no ROS and no work wakes where the real-time plant does (once a period, on the grid:
+``fivebar_sim.loop.StepScheduler.next_tick_ns``) on absolute deadlines, at the given SCHED_FIFO priority
 with its memory locked. With pipeline depth d, period k counts as met when the loop woke between its
 tick and its deadline (tick k + d): a chain that answered at once would have met it, so the fraction is
 an upper bound for every chain on this machine. A period in which the machine did not run the loop at
@@ -25,9 +25,8 @@ import time
 from pathlib import Path
 
 from fivebar_msgs_py.realtime import SchedulingRequest, apply_scheduling
-from fivebar_sim.loop import REALTIME_POLLS_PER_PERIOD
-
 PERIOD_S = 1e-3
+WAKES_PER_PERIOD = 1      # as the real-time plant's spin loop
 ANSWER_PERIODS = 0.0      # the chain's answer time the floor leaves before each deadline [periods]: none
 C_SOURCE = Path(__file__).with_name("machine_floor.c")
 
@@ -57,7 +56,7 @@ def met_fraction(wakes_s: list[float], seconds: float, d: int = 1) -> tuple[floa
 def python_loop(seconds: float, rt_priority: int, d: int = 1) -> dict:
     """The loop in this interpreter (call it in a child process: it changes the scheduling)."""
     apply_scheduling(SchedulingRequest(rt_priority, lock_memory=rt_priority > 0), "machine floor")
-    poll = PERIOD_S / REALTIME_POLLS_PER_PERIOD
+    poll = PERIOD_S / WAKES_PER_PERIOD
     wakes = []
     t0 = time.monotonic()
     for i in range(1, int(seconds / poll)):
@@ -77,7 +76,7 @@ def c_loop(seconds: float, rt_priority: int, workdir: Path, d: int = 1) -> dict 
     exe = workdir / "machine_floor"
     if not exe.exists():
         subprocess.run([compiler, "-O2", "-o", str(exe), str(C_SOURCE)], check=True)
-    out = subprocess.run([str(exe), str(seconds), str(rt_priority), str(REALTIME_POLLS_PER_PERIOD)],
+    out = subprocess.run([str(exe), str(seconds), str(rt_priority), str(WAKES_PER_PERIOD)],
                          check=True, capture_output=True, text=True).stdout
     wakes = [int(line) / 1e9 for line in out.split()]
     fraction, gap = met_fraction(wakes, seconds, d)

@@ -3,7 +3,8 @@
     plant --joint_states--> ctc, vc --candidates--> supervisor --command--> plant
 (traj publishes the desired motion of the next sample on each sample, off the critical path, as the
 cell's trajectory generator does). Lock-step: the plant publishes the next sample when the
-command for the last one arrives. Real time: the plant ticks a 1 kHz wall timer.
+command for the last one arrives. Real time: the spin loop wakes the plant on the 1 kHz grid of the wall
+clock, as the cell's plant (its ``next_wakeup_ns``/``wake``).
 Run one node per process with `python bench/raw_chain.py NODE MODE SECONDS [PRIORITY]`, or use `run_chain`.
 The answer to sample k is due at tick k + d (``pipeline_periods``), as in the cell's plant.
 """
@@ -25,7 +26,7 @@ from std_msgs.msg import Float64MultiArray  # noqa: E402
 from fivebar_msgs_py import qos  # noqa: E402
 from fivebar_msgs_py.node_tools import make_executor, spin_until  # noqa: E402
 from fivebar_msgs_py.realtime import SchedulingRequest, apply_scheduling, scheduled  # noqa: E402
-from fivebar_sim.loop import REALTIME_POLLS_PER_PERIOD, StepScheduler  # noqa: E402
+from fivebar_sim.loop import StepScheduler  # noqa: E402
 
 NAMES = ("plant", "traj", "ctc", "vc", "supervisor")
 PERIOD_NS = 1_000_000
@@ -65,8 +66,11 @@ class RawPlant:
         while self.scheduler.lockstep_periods(time.monotonic_ns()):
             self.publish()
 
-    def tick(self) -> None:
-        if self.scheduler.realtime_tick(time.monotonic_ns()):
+    def next_wakeup_ns(self) -> int | None:
+        return self.scheduler.next_tick_ns()
+
+    def wake(self, now_ns: int) -> None:
+        if self.scheduler.realtime_tick(now_ns):
             self.publish()
 
 
@@ -111,10 +115,9 @@ def drive(plant: RawPlant, executor, context, mode: str, seconds: float) -> dict
     if mode == "lockstep":
         plant.advance_lockstep()
         plant.node.create_timer(0.01, plant.advance_lockstep)      # an overdue answer, as the cell's plant
-    else:
-        plant.node.create_timer(PERIOD_NS * 1e-9 / REALTIME_POLLS_PER_PERIOD, plant.tick)   # as the cell's plant
     t0 = time.monotonic()
-    spin_until(executor, context, lambda: time.monotonic() - t0 > seconds, timeout_s=0.01)
+    spin_until(executor, context, lambda: time.monotonic() - t0 > seconds, timeout_s=0.01,
+               clocked=[plant] if mode == "realtime" else [])
     wall = time.monotonic() - t0
     return {"steps_per_s": plant.scheduler.steps / wall, **plant.scheduler.summary()}
 

@@ -164,3 +164,46 @@ def test_a_recorder_in_the_bus_context_records_every_bus_sample_and_reports_bus_
     recorder.close()
     got = [m.ros_msg.header.stamp for m in read_ros2_messages(str(path), topics=["/" + layout.JOINT_STATES])]
     assert [s.sec * 1_000_000_000 + s.nanosec for s in got] == [k * 1_000_000 for k in range(n)]
+
+
+def test_the_spin_loop_wakes_a_clocked_node_at_its_times_and_runs_the_executor_between(bus_graph):
+    """spin_until wakes a node with next_wakeup_ns/wake (the real-time plant) never before its time, in
+    order, once per due time, delivers what the wake published on the bus before it waits again, and the
+    executor's own callbacks (a timer) still run; a node with no next wake-up is not woken."""
+    from fivebar_msgs_py.node_tools import clocked_nodes, spin_until
+
+    g, bus = bus_graph
+    period_ns = 2_000_000
+    woken, delivered = [], []
+
+    class Clocked:
+        """A node with a clock of its own: 30 wakes on a 2 ms grid, each publishing on the bus."""
+        def __init__(self):
+            self.node = g.node("clocked")
+            self.origin = time.monotonic_ns()
+            self.node.next_wakeup_ns = self.next_wakeup_ns
+            self.node.wake = self.wake
+
+        def next_wakeup_ns(self):
+            return self.origin + (len(woken) + 1) * period_ns if len(woken) < 30 else None
+
+        def wake(self, now_ns):
+            woken.append((self.next_wakeup_ns(), now_ns))
+            bus.publish("/tick", str(len(woken)).encode())
+
+    clocked = Clocked()
+    bus.subscribe("/tick", "listener", lambda data: delivered.append((int(data), len(woken))))
+    idle = g.node("idle")
+    idle.next_wakeup_ns = lambda: None
+    idle.wake = lambda now_ns: pytest.fail("woken without a wake-up time")
+    timer_calls = []
+    g.node("timers").create_timer(0.005, lambda: timer_calls.append(1))
+    assert {n.get_name() for n in clocked_nodes(g.executor)} == {"clocked", "idle"}
+    t_end = time.monotonic() + 10.0
+    spin_until(g.executor, g.context, lambda: (len(woken) == 30 and len(timer_calls) >= 3)
+               or time.monotonic() > t_end, timeout_s=0.05)
+    assert len(woken) == 30
+    assert all(now >= due for due, now in woken)                        # never early
+    assert [due for due, _ in woken] == [clocked.origin + k * period_ns for k in range(1, 31)]
+    assert delivered == [(k, k) for k in range(1, 31)]                 # each before the next wake
+    assert len(timer_calls) >= 3

@@ -157,6 +157,22 @@ def test_realtime_catch_up_after_a_stall_counts_every_period_and_is_bounded():
     assert s.realtime_tick(8 * MS + 2) == [(0.3, 0.0)] * 3    # the rest on the next tick, held
 
 
+def test_next_tick_is_the_grid_point_where_the_next_period_becomes_due():
+    """Waking exactly at next_tick_ns integrates one period, a nanosecond before it none; after a
+    catch-up the next tick is the grid point after the periods integrated; none after the end."""
+    s = StepScheduler("realtime", MS, 1, max_catch_up_periods=5)
+    s.stop_at(0.012)
+    publish(s, 0, 7)                                # the grid's origin: sample 0 at 7 ns
+    assert s.next_tick_ns() == 7 + MS
+    assert s.realtime_tick(s.next_tick_ns() - 1) == [] and len(s.realtime_tick(s.next_tick_ns())) == 1
+    assert s.next_tick_ns() == 7 + 2 * MS
+    assert len(s.realtime_tick(7 + 9 * MS + 500)) == 5     # a stall: the catch-up bound
+    assert s.next_tick_ns() == 7 + 7 * MS                  # in the past: the loop wakes again at once
+    assert len(s.realtime_tick(7 + 9 * MS + 600)) == 3 and s.next_tick_ns() == 7 + 10 * MS
+    s.realtime_tick(7 + 20 * MS)
+    assert s.finished and s.next_tick_ns() is None
+
+
 @pytest.mark.parametrize("mode", ["lockstep", "realtime"])
 def test_no_period_beyond_the_stop_time_is_integrated(mode):
     s = StepScheduler(mode, MS, 1, lockstep_wait_ns=0)

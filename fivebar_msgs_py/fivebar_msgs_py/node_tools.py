@@ -347,18 +347,45 @@ def make_executor(kind: str = "events", context=None):
     raise ValueError(f"executor must be one of {EXECUTORS}, got {kind!r}")
 
 
-def spin_until(executor, context, done: Callable[[], bool] = lambda: False, timeout_s: float = 0.05) -> None:
-    """spin_once in a loop until ``done()`` or the context shuts down (SIGINT/SIGTERM); with an
-    intra-process bus on ``context``, its queued samples are delivered between executor callbacks (the
-    executor is not kept waiting while samples are queued)."""
+def clocked_nodes(executor) -> list:
+    """The executor's nodes that keep a clock of their own: ``next_wakeup_ns()`` (time.monotonic_ns of
+    the next wake-up, None for none) and ``wake(now_ns)``, called by :func:`spin_until` (the real-time
+    plant)."""
+    return [n for n in executor.get_nodes() if callable(getattr(n, "next_wakeup_ns", None))]
+
+
+def _wake_due(clocked, now_ns: int) -> int | None:
+    """Wake every clocked node that is due at ``now_ns``; the earliest next wake-up [ns] (None: none)."""
+    earliest = None
+    for node in clocked:
+        t = node.next_wakeup_ns()
+        if t is not None and t <= now_ns:
+            node.wake(now_ns)
+            t = node.next_wakeup_ns()
+        if t is not None and (earliest is None or t < earliest):
+            earliest = t
+    return earliest
+
+
+def spin_until(executor, context, done: Callable[[], bool] = lambda: False, timeout_s: float = 0.05,
+               clocked: list | None = None) -> None:
+    """spin_once in a loop until ``done()`` or the context shuts down (SIGINT/SIGTERM). The loop wakes
+    the ``clocked`` nodes (default: :func:`clocked_nodes` of the executor) at their next wake-up: its
+    wait for the executor's next event ends there. With an intra-process bus on ``context``, its queued
+    samples are delivered between executor callbacks (the executor is not kept waiting while samples
+    are queued)."""
     bus = bus_of(context)
-    if bus is None:
-        while context.ok() and not done():
-            executor.spin_once(timeout_sec=timeout_s)
-        return
+    clocked = clocked_nodes(executor) if clocked is None else clocked
+    earliest = None
     while context.ok() and not done():
-        executor.spin_once(timeout_sec=0.0 if bus.pending else timeout_s)
-        bus.deliver()
+        if clocked:
+            earliest = _wake_due(clocked, time.monotonic_ns())
+        if bus is not None:
+            bus.deliver()           # what the wake published (the chain runs here)
+        wait_s = timeout_s if earliest is None else min(timeout_s, max(earliest - time.monotonic_ns(), 0) * 1e-9)
+        executor.spin_once(timeout_sec=0.0 if bus is not None and bus.pending else wait_s)
+        if bus is not None:
+            bus.deliver()
 
 
 def run_nodes(factories: Iterable[Callable[[], Node]], args: list[str] | None = None,

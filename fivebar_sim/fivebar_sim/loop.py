@@ -19,13 +19,6 @@ MODES = ("lockstep", "realtime")
 #: Pipeline depth d: the command answering sample k is applied from tick k + d (delay of d - 1 periods).
 PIPELINE_PERIODS = Rule("pipeline_periods", "pipeline depth d [periods]: the command answering sample k is "
                         "applied from tick k + d", 1, 100, integer=True)
-#: Real time: how often per control period the plant's timer looks at the wall clock. A periodic timer
-#: of one period neither keeps the grid (rclpy's EventsExecutor here: a 1 ms timer fired 1931 times in
-#: 2 s, 1.036 ms mean) nor fires on the same side of a grid point each time (a tick that fires a few us
-#: early integrates nothing, the next one two periods: a miss). Polling at a quarter of
-#: a period and counting the periods elapsed on the wall clock keeps the grid whatever the timer does;
-#: a sample is out at most a quarter period (plus wake-up) after its grid point.
-REALTIME_POLLS_PER_PERIOD = 4
 #: The loop figures of a run's summary (``loop``): StepScheduler.summary's and the plant's counters; the
 #: live cell (fivebar_control.cell) and a bag's analysis (the plant's last diagnostics) keep the same keys.
 LOOP_SUMMARY_KEYS = ("pipeline_periods", "deadlines", "missed_deadlines", "deadline_met_fraction",
@@ -315,13 +308,21 @@ class StepScheduler:
         wait for it expired). The first answer also carries every node's first-call costs."""
         return 0 in self.answered or wall_ns - self.wait_since_ns > self.lockstep_wait_ns
 
+    def next_tick_ns(self) -> int | None:
+        """Real time, once the clock runs: the wall time [ns] of the next grid point, where the next period
+        is due (None when the run is over). The node's spin loop sleeps until then (the plant's
+        ``next_wakeup_ns``): a periodic rcl timer neither keeps the grid (rclpy's EventsExecutor here: a
+        1 ms timer fired 1931 times in 2 s, 1.036 ms mean) nor fires on the same side of a grid point each
+        time (a tick a few us early integrates nothing, the next one two periods: a miss)."""
+        return None if self.finished else self.wall_origin_ns + (self.steps + 1) * self.period_ns
+
     def realtime_tick(self, wall_ns: int) -> list[tuple[float, float]]:
         """Real time: the torque of every period that has elapsed on the wall clock (at most
         ``max_catch_up_periods``); a period whose command has not arrived is a missed deadline."""
         due = min(max((wall_ns - self.wall_origin_ns) // self.period_ns - self.steps, 0), self.max_catch_up_periods)
         if self.stop_steps is not None:
             due = min(due, self.stop_steps - self.steps)
-        if due <= 0:                    # a poll between two grid points (REALTIME_POLLS_PER_PERIOD)
+        if due <= 0:                    # woken before the next grid point
             return []
         self.stats.add_period((wall_ns - self.last_tick_ns) * 1e-9)
         self.last_tick_ns = wall_ns

@@ -37,7 +37,7 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray
 
 from .dynamics import BACKENDS, DEFAULT_BACKEND
-from .loop import MODES, PIPELINE_PERIODS, REALTIME_POLLS_PER_PERIOD, StepScheduler
+from .loop import MODES, PIPELINE_PERIODS, StepScheduler
 from .parameters import ParameterError, load_parameters
 from .plant import FiveBarPlant
 
@@ -172,11 +172,8 @@ class PlantNode(Node):
         self._start_timer = self.create_timer(p["start_poll_period_s"], self._try_start)
         self._lockstep_poll_period_s = p["lockstep_poll_period_s"]
         self.create_timer(p["graph_check_period_s"], self._watch_command_publishers)
-        # real time: the tick timer runs from the start (a timer added to a spinning EventsExecutor
-        # first fires tens of ms late, measured here), idle until the loop's clock starts
-        self._last_timer_ns = 0
-        if self.mode == "realtime":
-            self.create_timer(self.dt_ns * 1e-9 / REALTIME_POLLS_PER_PERIOD, self._realtime_tick)
+        # real time: no tick timer; the spin loop wakes the plant (next_wakeup_ns, wake) on the grid
+        self._last_wake_ns = 0
         self._diagnostics_due = False   # real time: the periodic diagnostics wait for the next answer
         self.create_timer(p["diagnostics_period_s"], self._diagnostics_timer)
 
@@ -249,7 +246,7 @@ class PlantNode(Node):
 
     def _start_clock(self, origin_ns: int) -> None:
         """Real time: the loop's wall clock starts once sample 0 is answered (the graph's first-call costs
-        are behind it) or its wait expired, on the tick timer's grid."""
+        are behind it) or its wait expired; the grid is origin_ns + k period from then on."""
         self.clock_started = True
         self.scheduler.start_clock(origin_ns)
 
@@ -319,12 +316,25 @@ class PlantNode(Node):
         while self.started and not self.finished and self._advance(self.scheduler.lockstep_periods):
             pass
 
-    def _realtime_tick(self) -> None:
-        now = time.monotonic_ns()
+    # ---- the real-time clock, driven by the spin loop (fivebar_msgs_py.node_tools.spin_until) --------
+    def next_wakeup_ns(self) -> int | None:
+        """Real time: when [ns, time.monotonic_ns] the spin loop is to call :meth:`wake`: the next grid
+        point once the loop's clock runs, every period before it; None in lock-step or after the end. The
+        spin loop's own wait ends there (ros2_control's loop: the update on the clock, the executor's
+        callbacks in between), with no rcl timer (StepScheduler.next_tick_ns: why not) and no poll."""
+        if self.mode != "realtime" or self.finished:
+            return None
         if not self.clock_started:
-            self._last_timer_ns = now
-            if self.started and self.scheduler.first_answer_ready(now):
-                self._start_clock(now)
+            return self._last_wake_ns + self.dt_ns
+        return self.scheduler.next_tick_ns()
+
+    def wake(self, now_ns: int) -> None:
+        """Real time: integrate the periods elapsed on the wall clock and publish the next sample (before
+        the clock starts: start it once the first answer is in or its wait expired)."""
+        if not self.clock_started:
+            self._last_wake_ns = now_ns
+            if self.started and self.scheduler.first_answer_ready(now_ns):
+                self._start_clock(now_ns)
         elif not self.finished:
             self._advance(self.scheduler.realtime_tick)
 
@@ -350,8 +360,7 @@ class PlantNode(Node):
         elif self.mode == "lockstep":
             self._advance_lockstep()
         elif not self.clock_started:
-            now = time.monotonic_ns()
-            self._start_clock(self._last_timer_ns if now - self._last_timer_ns < self.dt_ns else now)
+            self._start_clock(time.monotonic_ns())
         self._flush_imu()                   # the answer is taken: the sample's IMU, off the critical path
         if self._diagnostics_due:
             self.publish_diagnostics()      # and the periodic diagnostics (0.3-2 ms), in the period's slack
