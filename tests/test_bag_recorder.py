@@ -116,7 +116,7 @@ def test_recorder_parameters(ctx, tmp_path):
         assert not r.set_parameters([Parameter("path", value=str(tmp_path / "b.mcap"))])[0].successful
         assert not r.set_parameters([Parameter("flush_period_s", value=0.0)])[0].successful
         assert r.set_parameters([Parameter("flush_period_s", value=0.5)])[0].successful
-        assert r._writer.flush_period_s == 0.5
+        assert r._sink.writer.flush_period_s == 0.5
     finally:
         r.destroy_node()
     assert read_bag(path).report.complete

@@ -1,5 +1,6 @@
-"""Where a recorder's queued messages are written: here (:class:`EntryWriter` on a :class:`.BagWriter`), or
-in a writer process (:class:`ProcessSink`, ``python -m fivebar_control.bag.sink``). ROS-free.
+"""Where a recorder's queued messages are written: here (:class:`LocalSink` on a :class:`.BagWriter`), or
+in a writer process (:class:`ProcessSink`, ``python -m fivebar_control.bag.sink``, a LocalSink there).
+Both take batches (:meth:`send`), a new flush period and :meth:`finish` (the messages written). ROS-free.
 
 Queue entries, as the recorder's callbacks make them: a registration ``(topic, type, qos mappings,
 type hash, None)`` or a message ``(topic, type, stamp field index or None, CDR bytes, receive time [ns])``.
@@ -20,6 +21,7 @@ import signal
 import struct
 import subprocess
 import sys
+import time
 
 from . import cdr
 from .writer import BagWriter
@@ -29,12 +31,15 @@ MCAP_TIME_LIMIT_NS = 1 << 63
 _FRAME = struct.Struct("<I")
 
 
-class EntryWriter:
-    """Queue entries into a BagWriter: log time = receive time, or in sim mode the message's stamp
-    (else the latest stamp seen); publish time = the stamp, else the log time."""
+class LocalSink:
+    """Queue entries into a BagWriter, here: log time = receive time, or in sim mode the message's stamp
+    (else the latest stamp seen); publish time = the stamp, else the log time. ``yield_gil``: let other
+    threads run after each message (a thread holding the GIL keeps it up to the switch interval, 5 ms,
+    otherwise: the recorder's writer thread beside the executor's)."""
 
-    def __init__(self, writer: BagWriter):
+    def __init__(self, writer: BagWriter, yield_gil: bool = False):
         self.writer = writer
+        self.yield_gil = yield_gil
         self.sim = writer.log_time == "sim"
         self.sim_now = 0
 
@@ -54,6 +59,22 @@ class EntryWriter:
             log = now
         self.writer.write(topic, data, log, log if stamp is None else stamp)
 
+    def send(self, entries: list) -> None:
+        """Write the entries, then flush a chunk if one is due (an empty batch: only that)."""
+        for entry in entries:
+            if self.yield_gil:
+                time.sleep(0)
+            self.put(entry)
+        self.writer.maybe_flush()
+
+    def set_flush_period(self, seconds: float) -> None:
+        self.writer.flush_period_s = float(seconds)
+
+    def finish(self) -> int:
+        """Finish the bag; returns the messages written."""
+        self.writer.finish()
+        return sum(self.writer.message_counts.values())
+
 
 class ProcessSink:
     """A writer process for one bag (BagWriter's arguments); :meth:`send` batches of entries, then
@@ -64,7 +85,6 @@ class ProcessSink:
                    "metadata": metadata, "log_time": log_time}
         self._proc = subprocess.Popen([sys.executable, "-m", __name__, json.dumps(options)],
                                       stdin=subprocess.PIPE, stdout=subprocess.PIPE)
-        self.flush_period_s = float(flush_period_s)
         # the bag exists (its header and metadata written) before the recorder subscribes: start-up
         # imports take ~1 s without cached bytecode, and an unwritable path fails here, not later
         if self._proc.stdout.readline().strip() != b'{"ready": true}':
@@ -81,8 +101,7 @@ class ProcessSink:
         self._frame(entries)
 
     def set_flush_period(self, seconds: float) -> None:
-        self.flush_period_s = float(seconds)
-        self._frame(("flush_period_s", self.flush_period_s))
+        self._frame(("flush_period_s", float(seconds)))
 
     def finish(self, timeout_s: float = 120.0) -> int:
         """End the input; the process finishes the bag. Returns the messages written; OSError when the
@@ -104,9 +123,9 @@ def main(argv: list[str]) -> int:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     options = json.loads(argv[1])
-    writer = BagWriter(options["path"], flush_period_s=options["flush_period_s"], compression=options["compression"],
-                       metadata=options["metadata"], log_time=options["log_time"])
-    entries = EntryWriter(writer)
+    sink = LocalSink(BagWriter(options["path"], flush_period_s=options["flush_period_s"],
+                               compression=options["compression"], metadata=options["metadata"],
+                               log_time=options["log_time"]))
     print(json.dumps({"ready": True}), flush=True)
     stdin = sys.stdin.buffer
     try:
@@ -117,16 +136,14 @@ def main(argv: list[str]) -> int:
                 break
             obj = pickle.loads(blob)
             if isinstance(obj, tuple) and obj[0] == "flush_period_s":
-                writer.flush_period_s = obj[1]
+                sink.set_flush_period(obj[1])
             else:
-                for entry in obj:
-                    entries.put(entry)
-            writer.maybe_flush()
-        writer.finish()
+                sink.send(obj)
+        total = sink.finish()
     except OSError as exc:                     # a full or vanished disk
         print(f"[recorder writer] writing {options['path']} failed ({exc})", file=sys.stderr)
         return 1
-    print(json.dumps({"messages": sum(writer.message_counts.values())}), flush=True)
+    print(json.dumps({"messages": total}), flush=True)
     return 0
 
 

@@ -54,7 +54,7 @@ from fivebar_msgs_py.node_tools import (ParameterRefused, ParameterSpec, declare
                                         subscribe_serialized, yaml_mapping_problem)
 
 from ..bag.definitions import message_class, type_hash, type_hash_from_endpoint
-from ..bag.sink import EntryWriter, ProcessSink
+from ..bag.sink import LocalSink, ProcessSink
 from ..bag.writer import CELL_METADATA, COMPRESSIONS, LOG_TIMES, BagWriter, qos_to_dict
 
 #: Index of the stamp inside the Float64MultiArray payload of each array topic.
@@ -138,11 +138,8 @@ class Recorder(Node):
         self.log_time = log_clock(values["log_time"], meta)
         options = dict(flush_period_s=values["flush_period_s"], compression=values["compression"],
                        metadata={CELL_METADATA: meta}, log_time=self.log_time)
-        if values["writer"] == "process":
-            self._writer, self._sink = None, ProcessSink(self.path, **options)
-        else:
-            self._writer, self._sink = BagWriter(self.path, **options), None
-            self._entries = EntryWriter(self._writer)
+        self._sink = ProcessSink(self.path, **options) if values["writer"] == "process" else \
+            LocalSink(BagWriter(self.path, **options), yield_gil=True)
         self.flush_period_s = values["flush_period_s"]
         self._finished = False
         self.message_counts: dict[str, int] = {}
@@ -213,28 +210,18 @@ class Recorder(Node):
         return topic
 
     # ---- the writer thread -------------------------------------------------------------------------
-    def _drain(self, yield_gil: bool = False) -> None:
-        """Write the queued messages, or hand them to the writer process in one batch; ``yield_gil``:
-        let the executor's thread run after each one written here (a thread holding the GIL keeps it up
-        to the switch interval, 5 ms, otherwise)."""
+    def _drain(self) -> None:
+        """Hand the queued messages to the sink in one batch (written here, letting the executor's thread
+        run after each one, or by the writer process)."""
         queue = self._queue
-        if self._sink is not None:
-            self._sink.send([queue.popleft() for _ in range(len(queue))])
-            return
-        put = self._entries.put
-        while queue:
-            if yield_gil:
-                time.sleep(0)
-            put(queue.popleft())
+        self._sink.send([queue.popleft() for _ in range(len(queue))])
 
     def _write_loop(self) -> None:
         try:
             while not self._closing:
                 self._wake.wait(self.flush_period_s / 4.0)
                 self._wake.clear()
-                self._drain(yield_gil=True)
-                if self._writer is not None:
-                    self._writer.maybe_flush()
+                self._drain()
         except OSError as exc:   # a full or vanished disk, a dead writer process: say so once, stop receiving
             self._closing = True
             self.get_logger().error(f"writing {self.path} failed ({exc}); recording stopped")
@@ -242,10 +229,7 @@ class Recorder(Node):
     def _on_change(self, name: str, value) -> None:
         if name == "flush_period_s":
             self.flush_period_s = float(value)
-            if self._sink is not None:
-                self._sink.set_flush_period(self.flush_period_s)
-            else:
-                self._writer.flush_period_s = self.flush_period_s
+            self._sink.set_flush_period(self.flush_period_s)
             self._wake.set()
 
     # ---- end ---------------------------------------------------------------------------------
@@ -259,11 +243,7 @@ class Recorder(Node):
         self._thread.join()
         try:
             self._drain()
-            if self._sink is not None:
-                total = self._sink.finish()
-            else:
-                self._writer.finish()
-                total = sum(self._writer.message_counts.values())
+            total = self._sink.finish()
         except OSError as exc:
             print(f"[recorder] finishing {self.path} failed ({exc})", file=sys.stderr)
             return
