@@ -36,7 +36,7 @@ import time
 from pathlib import Path
 
 from fivebar_msgs_py.dds import PROFILE
-from fivebar_msgs_py.dds.shm import remove_zombie_segments
+from fivebar_msgs_py.dds.shm import lock_held, remove_zombie_segments
 
 PUBLISHER = """
 import time, rclpy
@@ -87,16 +87,10 @@ def main_thread_cpu_s(pid: int) -> float:
 def remove_zombie_ports(directory: Path = Path("/dev/shm")) -> int:
     """The ports whose listener lock nobody holds, with their mutex (the rule of ``fastdds shm clean``);
     the cell does not do this (a port number comes back with the next participant)."""
-    import fcntl
     import re
     removed = 0
     for name in os.listdir(directory):
-        if not re.match(r"^fastrtps_port\d{1,5}(_el|_sl)$", name):
-            continue
-        try:
-            with open(directory / name, "ab") as f:
-                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
+        if not re.match(r"^fastrtps_port\d{1,5}(_el|_sl)$", name) or lock_held(directory / name):
             continue
         for p in (directory / name[:-3], directory / name, directory / f"sem.{name[:-3]}_mutex"):
             p.unlink(missing_ok=True)

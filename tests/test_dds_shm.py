@@ -61,7 +61,7 @@ def test_a_killed_participant_leaves_files_that_are_removed_and_a_live_one_keeps
             child.wait(timeout=10.0)
         assert any(n.endswith("_el") for n in theirs), f"the child made no shared-memory files: {theirs}"
         assert theirs <= set(os.listdir(shm.SHM_DIR)), "SIGKILL removed the files: nothing to clean"
-        live = {n for n in os.listdir(shm.SHM_DIR) if shm._SEGMENT_LOCK.match(n) and shm._locked(shm.SHM_DIR / n)}
+        live = {n for n in os.listdir(shm.SHM_DIR) if shm._SEGMENT_LOCK.match(n) and shm.lock_held(shm.SHM_DIR / n)}
         assert live, "this process's participant holds no segment lock"
         result = remove_zombie_segments(min_age_s=0.0)
         left = set(os.listdir(shm.SHM_DIR))

@@ -66,12 +66,12 @@ def test_supervision_removes_the_shared_memory_files_a_killed_node_leaves(tmp_pa
             time.sleep(0.05)
         assert ready.exists(), "the node never came up"
         time.sleep(shm.MIN_AGE_S + 0.5)             # its files are older than the cleanup's minimum age
-        locked = {n for n in os.listdir(shm.SHM_DIR) if shm._SEGMENT_LOCK.match(n) and shm._locked(shm.SHM_DIR / n)}
+        locked = {n for n in os.listdir(shm.SHM_DIR) if shm._SEGMENT_LOCK.match(n) and shm.lock_held(shm.SHM_DIR / n)}
         pid = procs.pids()["node"]
         os.kill(pid, signal.SIGKILL)
         poll_until(procs, lambda: procs.exits)
         left = set(os.listdir(shm.SHM_DIR))
-        unlocked_now = {n for n in locked & left if not shm._locked(shm.SHM_DIR / n)}
+        unlocked_now = {n for n in locked & left if not shm.lock_held(shm.SHM_DIR / n)}
         assert not unlocked_now, f"the killed node's lock files are still there: {unlocked_now}"
         assert procs.report()["dds_shm_zombie_segments_removed"] >= 1
         poll_until(procs, lambda: procs.restarts["node"] == 1)

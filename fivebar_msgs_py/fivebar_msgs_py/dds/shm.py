@@ -36,7 +36,7 @@ class ShmCleanup:
         return f"{self.segments_removed} zombie Fast DDS segments removed from shared memory ({self.in_use} in use)"
 
 
-def _locked(path: Path) -> bool:
+def lock_held(path: Path) -> bool:
     """Whether a live process holds the lock on ``path`` (an exclusive non-blocking flock fails)."""
     try:
         with open(path, "ab") as f:
@@ -61,7 +61,7 @@ def remove_zombie_segments(directory: Path = SHM_DIR, min_age_s: float = MIN_AGE
             continue
         lock = directory / name
         try:
-            if now - lock.stat().st_mtime < min_age_s or _locked(lock):
+            if now - lock.stat().st_mtime < min_age_s or lock_held(lock):
                 in_use += 1
                 continue
         except OSError:                 # removed meanwhile (its owner exited)
