@@ -42,6 +42,13 @@ def node_process(name: str, timeout_s: float = 60.0) -> psutil.Process:
     raise AssertionError(f"no process of node {name}")
 
 
+def wait_for_first_chunk(bag, timeout_s: float = 60.0) -> None:
+    """Until the recorder has written its first chunk to ``bag``: the plant is stepping."""
+    t_end = time.monotonic() + timeout_s
+    while not (bag.exists() and bag.stat().st_size > 20_000) and time.monotonic() < t_end:
+        time.sleep(0.05)
+
+
 def run_with_fault(tmp_path, mode, segment_s, fault):
     """run_cell --processes in a thread; ``fault()`` acts on the node processes once the plant steps."""
     out = {}
@@ -58,9 +65,7 @@ def run_with_fault(tmp_path, mode, segment_s, fault):
     thread = threading.Thread(target=target)
     thread.start()
     node_process("plant")
-    t_end = time.monotonic() + 60.0
-    while not (bag.exists() and bag.stat().st_size > 20_000) and time.monotonic() < t_end:
-        time.sleep(0.05)        # the recorder has written its first chunk: the plant is stepping
+    wait_for_first_chunk(bag)
     fault_ns = time.time_ns()           # real time: the plant's stamps are this clock
     fault()
     thread.join(timeout=180.0)
@@ -174,9 +179,7 @@ def test_faults_realtime_one_process_stalled_whole_cell_zeroes_the_torque_and_re
     bag = tmp_path / "stall.mcap"
 
     def stall_when_stepping():
-        t_end = time.monotonic() + 60.0
-        while not (bag.exists() and bag.stat().st_size > 20_000) and time.monotonic() < t_end:
-            time.sleep(0.05)        # the recorder (a child process) has written its first chunk
+        wait_for_first_chunk(bag)
         out["fault_ns"] = time.time_ns()
         # another process stops and continues this one (the cell's executor, its bus and every node)
         subprocess.run(["sh", "-c", f"kill -STOP {os.getpid()}; sleep 0.2; kill -CONT {os.getpid()}"], check=True)
@@ -224,9 +227,7 @@ def test_faults_realtime_one_process_dead_recorder_ends_the_run_and_leaves_the_b
     thread = threading.Thread(target=target)
     thread.start()
     recorder = node_process("recorder")
-    t_end = time.monotonic() + 60.0
-    while not (bag.exists() and bag.stat().st_size > 20_000) and time.monotonic() < t_end:
-        time.sleep(0.05)
+    wait_for_first_chunk(bag)
     killed_at = time.monotonic()
     recorder.send_signal(signal.SIGKILL)
     thread.join(timeout=60.0)
