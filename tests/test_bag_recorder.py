@@ -220,3 +220,32 @@ def test_a_killed_recorder_s_writer_process_finishes_the_bag(ctx, tmp_path):
     assert bag.report.complete and not bag.report.damaged
     assert js.count > 0
     np.testing.assert_array_equal(js.fields["stamp_ns"], np.arange(js.count))
+
+
+@pytest.mark.parametrize("priority", [0, 3])
+def test_the_writer_process_runs_at_the_recorder_s_priority_and_its_death_is_the_recorder_s_failure(
+        ctx, tmp_path, priority):
+    """writer: process inside a SCHED_FIFO process (a one-process real-time cell): the writer process takes
+    the recorder's realtime_priority (0: normal scheduling), not the policy it inherits; SIGKILLed, the
+    recorder's failure() says so at once (the cell ends the run on it) and closing does not raise."""
+    import os
+    import signal
+    from fivebar_msgs_py.realtime import SchedulingRequest, scheduled
+    with scheduled(SchedulingRequest(5)) as grant:
+        if grant.policy != "SCHED_FIFO":
+            pytest.skip(f"SCHED_FIFO refused here: {grant.refusals}")
+        r = Recorder(context=ctx, parameter_overrides=[
+            Parameter("path", value=str(tmp_path / "w.mcap")), Parameter("writer", value="process"),
+            Parameter("realtime_priority", value=priority)])
+    try:
+        pid = r._sink.pid
+        assert os.sched_getscheduler(pid) == (os.SCHED_FIFO if priority else os.SCHED_OTHER)
+        assert os.sched_getparam(pid).sched_priority == priority
+        assert r.failure() is None
+        os.kill(pid, signal.SIGKILL)
+        t_end = time.monotonic() + 5.0
+        while r.failure() is None and time.monotonic() < t_end:
+            time.sleep(0.01)
+        assert "exited with code -9" in (r.failure() or "")
+    finally:
+        r.destroy_node()

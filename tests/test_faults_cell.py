@@ -29,12 +29,14 @@ def scenario(tmp_path, segment_s):
 
 
 def node_process(name: str, timeout_s: float = 60.0) -> psutil.Process:
-    """The child process of this test that runs node ``name`` (started by the cell)."""
+    """The child process of this test that runs node ``name`` (started by the cell), or with ``name``
+    'recorder writer' the recorder's writer process (fivebar_control.bag.sink)."""
     t_end = time.monotonic() + timeout_s
     while time.monotonic() < t_end:
         for p in psutil.Process().children(recursive=True):
             try:
-                if f"__node:={name}" in p.cmdline():
+                cmdline = p.cmdline()
+                if f"__node:={name}" in cmdline or name == "recorder writer" and "fivebar_control.bag.sink" in cmdline:
                     return p
             except psutil.NoSuchProcess:
                 pass
@@ -210,11 +212,12 @@ def test_faults_realtime_one_process_stalled_whole_cell_zeroes_the_torque_and_re
     assert run.summary["crossings_done"] == run.summary["crossings_planned"]
 
 
-def test_faults_realtime_one_process_dead_recorder_ends_the_run_and_leaves_the_bag_so_far(tmp_path):
-    """One process, real time: the recorder runs in its own process; SIGKILLed mid-run it is not restarted
-    (a new one would refuse the bag), so the run ends within a second with NodeFailure naming it, as
-    across processes (the summary would otherwise be computed from a bag that stopped early: measured,
-    "0/8 crossings" from the 38 periods it held); what the bag holds stays readable, no node process is left."""
+def test_faults_realtime_one_process_dead_recorder_writer_ends_the_run_and_leaves_the_bag_so_far(tmp_path):
+    """One process, real time: the recorder writes in its own writer process; SIGKILLed mid-run it is not
+    restarted (a new recorder would refuse the bag), so the run ends within a second with NodeFailure
+    naming the recorder, as across processes (the summary would otherwise be computed from a bag that
+    stopped early: measured, "0/8 crossings" from the 38 periods it held); what the bag holds stays
+    readable, no node process is left."""
     from fivebar_control.supervision import NodeFailure
     bag = tmp_path / "one.mcap"
     out = {}
@@ -226,10 +229,10 @@ def test_faults_realtime_one_process_dead_recorder_ends_the_run_and_leaves_the_b
             out["error"], out["at"] = exc, time.monotonic()
     thread = threading.Thread(target=target)
     thread.start()
-    recorder = node_process("recorder")
+    writer = node_process("recorder writer")
     wait_for_first_chunk(bag)
     killed_at = time.monotonic()
-    recorder.send_signal(signal.SIGKILL)
+    writer.send_signal(signal.SIGKILL)
     thread.join(timeout=60.0)
     assert isinstance(out.get("error"), NodeFailure) and "recorder" in str(out["error"]), out
     assert out["at"] - killed_at < 3.0, "the run went on without its recorder"

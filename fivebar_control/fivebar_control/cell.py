@@ -30,7 +30,7 @@ from fivebar_sim.plant_node import RECORDABLE_TOPICS
 from .bag.summary import diagnostic_value, estimation_keys
 from .node_parameters import scenario_parameters
 from .scenario import Scenario, load_scenario
-from .supervision import ProcessSupervisor, node_command
+from .supervision import NodeFailure, ProcessSupervisor, node_command
 
 #: node name -> (module, class, console-script function)
 NODES = {
@@ -49,17 +49,21 @@ ESTIMATOR_NODE = {"state_estimator": ("fivebar_control.nodes.state_estimator", "
 #: Nodes whose state samples come from the estimator when it runs.
 ESTIMATE_READERS = ("trajectory_generator", "ctc_controller", "vc_controller", "supervisor", "mechanism_publisher")
 MODES = ("lockstep", "realtime")
-#: Watchers that only listen: in a real-time "one process" cell they run in child processes (at their own
-#: priorities, RT_PRIORITY_OFFSETS), the control path alone in the cell's process. Under one GIL their
-#: work (a mechanism frame is ~1 ms of Python every 20 ms; the recorder's writer ~30 us a message, ten
-#: messages a period) delays the chain past its deadlines: measured, the recorder's writer thread alone
-#: stretched the 1 kHz tick to 2 ms.
-OUT_OF_PROCESS_WATCHERS = ("mechanism_publisher", "recorder")
+#: Watchers that run in child processes of a real-time "one process" cell (at normal priority): under the
+#: control path's GIL a mechanism frame (~1 ms of Python every 20 ms) delays the chain past its deadlines.
+#: The recorder stays in the cell's process on the bus and writes in a writer process (its ``writer``
+#: parameter: only a queue append a message on the control path's thread): measured, a recorder process
+#: fed over DDS cost the cell's process ~300 us a period in DDS copies, and the paper run's deadline
+#: fraction was 0.971 against 0.984 at the median of six alternating pairs.
+OUT_OF_PROCESS_WATCHERS = ("mechanism_publisher",)
+#: Topics of the intra-process bus that a watcher publishes: a cell that runs that watcher in its own
+#: process takes them over DDS (the in-process recorder records them from there).
+WATCHER_TOPICS = {"mechanism_publisher": (layout.MECHANISM,)}
 #: Nodes a --processes cell restarts when they die (the plant's watchdog holds the robot meanwhile);
 #: a new plant would restart the physics and a new recorder would refuse the existing bag.
 RESTARTABLE = ("trajectory_generator", "ctc_controller", "vc_controller", "supervisor")
-#: How often a one-process cell looks at its watcher processes [s] (a dead one ends the run, as across
-#: processes: neither the recorder nor the drawing is restarted).
+#: How often a one-process cell looks at its watcher processes and the recorder's writer process [s] (a
+#: dead one ends the run, as across processes: neither the recorder nor the drawing is restarted).
 WATCHER_POLL_PERIOD_S = 0.1
 #: Nodes with a file to finalise when their cell dies: they get SIGTERM, the others SIGKILL (supervision).
 FINALISING_NODES = ("recorder",)
@@ -177,10 +181,10 @@ def node_parameters(scenario: Scenario, mode: str, bag_path: Path, processes: bo
                                "model_parameters": scenario.model_params.to_mapping()})
     model = {k: v for k, v in params["supervisor"].items() if k.startswith(("model.", "model_error."))}
     params["mechanism_publisher"] = {**params["mechanism_publisher"], **model}
-    # a one-process lock-step cell records in its own process (on the bus): the writing goes to a writer
-    # process, off the control path's GIL (measured: ~100 us of every period otherwise)
+    # a one-process cell records in its own process (on the bus): the writing goes to a writer process,
+    # off the control path's GIL (measured in lock-step: ~100 us of every period otherwise)
     params["recorder"] = {**params["recorder"], "path": str(bag_path), "metadata_yaml": metadata,
-                          "writer": "process" if mode == "lockstep" and not processes else "thread"}
+                          "writer": "thread" if processes else "process"}
     return params
 
 
@@ -256,9 +260,11 @@ def _run_in_process(scenario: Scenario, params: dict[str, dict], mode: str, exec
     context = Context()
     with publication_mode(REALTIME_PUBLICATION_MODE if mode == "realtime" else None):
         rclpy.init(context=context, args=[])
-    intra_process.attach(context)   # the control path's samples between its nodes without DDS
     nodes = {}
     outside = [n for n in cell_nodes(scenario) if mode == "realtime" and n in OUT_OF_PROCESS_WATCHERS]
+    # the control path's samples between its nodes without DDS
+    intra_process.attach(context, intra_process.IntraProcessBus(intra_process.INTRA_PROCESS_TOPICS.difference(
+        *(WATCHER_TOPICS.get(n, ()) for n in outside))))
     # from StopRequest on SIGINT/SIGTERM (any number) only end the stepping early
     with node_processes(scenario, params, outside) as watchers, StopRequest() as stop:
         try:
@@ -274,10 +280,11 @@ def _run_in_process(scenario: Scenario, params: dict[str, dict], mode: str, exec
             plant, recorder = nodes["plant"], nodes.get("recorder")
             limit = timeout_s if timeout_s is not None else run_timeout_s(scenario, "one process")
             t_end = time.monotonic() + limit
-            poll_watchers = watchers.poller(WATCHER_POLL_PERIOD_S)
+            poll_watchers = watchers.poller(WATCHER_POLL_PERIOD_S, *([] if recorder is None else [
+                lambda: recorder_failure(recorder)]))
 
             def done() -> bool:
-                poll_watchers()             # a dead watcher process ends the run (NodeFailure)
+                poll_watchers()             # a dead watcher or writer process ends the run (NodeFailure)
                 return plant.finished or stop.requested or time.monotonic() > t_end
             spin_until(ex, context, done, timeout_s=0.01)
             if not plant.finished and not stop.requested:
@@ -303,6 +310,14 @@ def _run_in_process(scenario: Scenario, params: dict[str, dict], mode: str, exec
                 n.destroy_node()
             rclpy.try_shutdown(context=context)
             intra_process.detach(context)
+
+
+def recorder_failure(recorder) -> None:
+    """NodeFailure when ``recorder`` can no longer write its bag (its writer process died, a full disk): a
+    run goes on only while it is recorded, and a new recorder would refuse the bag."""
+    failure = recorder.failure()
+    if failure is not None:
+        raise NodeFailure(f"node recorder: {failure}; the run stops (the recorder is not restarted)")
 
 
 @contextlib.contextmanager

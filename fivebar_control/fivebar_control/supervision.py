@@ -134,9 +134,9 @@ class ProcessSupervisor:
                 exit_.restarted_after_s = now - self._t0 - exit_.time_s
                 self._spawn(name)
 
-    def poller(self, period_s: float) -> Callable[[], None]:
-        """A check to call as often as wanted (a spin loop's every turn): :meth:`poll` at most every
-        ``period_s``, so a death the run cannot survive raises NodeFailure."""
+    def poller(self, period_s: float, *checks: Callable[[], None]) -> Callable[[], None]:
+        """A check to call as often as wanted (a spin loop's every turn): :meth:`poll`, then each of
+        ``checks``, at most every ``period_s``, so a death the run cannot survive raises NodeFailure."""
         due = [time.monotonic()]
 
         def check() -> None:
@@ -144,6 +144,8 @@ class ProcessSupervisor:
             if now >= due[0]:
                 due[0] = now + period_s
                 self.poll()
+                for c in checks:
+                    c()
         return check
 
     def pids(self) -> dict[str, int]:

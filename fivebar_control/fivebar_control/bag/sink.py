@@ -1,6 +1,7 @@
 """Where a recorder's queued messages are written: here (:class:`LocalSink` on a :class:`.BagWriter`), or
 in a writer process (:class:`ProcessSink`, ``python -m fivebar_control.bag.sink``, a LocalSink there).
-Both take batches (:meth:`send`), a new flush period and :meth:`finish` (the messages written). ROS-free.
+Both take batches (:meth:`send`), a new flush period and :meth:`finish` (the messages written), and say
+why they can no longer write (:meth:`failure`). ROS-free.
 
 Queue entries, as the recorder's callbacks make them: a registration ``(topic, type, qos mappings,
 type hash, None)`` or a message ``(topic, type, stamp field index or None, CDR bytes, receive time [ns])``.
@@ -11,17 +12,22 @@ that process's GIL it lands between the control path's callbacks. The writer pro
 core; the recorder's writer thread only pickles batches into a pipe (~1 us a message, the write itself
 without the GIL). A full pipe blocks that thread, never a control callback, and nothing is dropped. The
 process finishes the bag when its input ends, also when the recorder's process died (the pipe closes),
-and ignores SIGINT/SIGTERM (a terminal's Ctrl-C reaches the whole group: the recorder decides).
+and ignores SIGINT/SIGTERM (a terminal's Ctrl-C reaches the whole group: the recorder decides). It runs
+at the recorder's ``realtime_priority`` (0: normal scheduling, not the SCHED_FIFO of a real-time cell it
+would otherwise inherit).
 """
 from __future__ import annotations
 
 import json
+import os
 import pickle
 import signal
 import struct
 import subprocess
 import sys
 import time
+
+from fivebar_msgs_py.realtime import SchedulingRequest, apply_scheduling
 
 from . import cdr
 from .writer import BagWriter
@@ -70,6 +76,10 @@ class LocalSink:
     def set_flush_period(self, seconds: float) -> None:
         self.writer.flush_period_s = float(seconds)
 
+    def failure(self) -> str | None:
+        """Always None: a failed write raises OSError in :meth:`send` itself."""
+        return None
+
     def finish(self) -> int:
         """Finish the bag; returns the messages written."""
         self.writer.finish()
@@ -77,12 +87,15 @@ class LocalSink:
 
 
 class ProcessSink:
-    """A writer process for one bag (BagWriter's arguments); :meth:`send` batches of entries, then
-    :meth:`finish`. A dead writer process makes :meth:`send` raise OSError."""
+    """A writer process for one bag (BagWriter's arguments; ``priority``: its SCHED_FIFO priority, 0 for
+    normal scheduling); :meth:`send` batches of entries, then :meth:`finish`. A dead writer process makes
+    :meth:`send` raise OSError, and :meth:`failure` say so at once."""
 
-    def __init__(self, path: str, *, flush_period_s: float, compression: str, metadata: dict, log_time: str):
+    def __init__(self, path: str, *, flush_period_s: float, compression: str, metadata: dict, log_time: str,
+                 priority: int = 0):
         options = {"path": path, "flush_period_s": flush_period_s, "compression": compression,
-                   "metadata": metadata, "log_time": log_time}
+                   "metadata": metadata, "log_time": log_time, "priority": SchedulingRequest(priority).priority}
+        self._finishing = False
         self._proc = subprocess.Popen([sys.executable, "-m", __name__, json.dumps(options)],
                                       stdin=subprocess.PIPE, stdout=subprocess.PIPE)
         # the bag exists (its header and metadata written) before the recorder subscribes: start-up
@@ -103,9 +116,19 @@ class ProcessSink:
     def set_flush_period(self, seconds: float) -> None:
         self._frame(("flush_period_s", float(seconds)))
 
+    @property
+    def pid(self) -> int:
+        return self._proc.pid
+
+    def failure(self) -> str | None:
+        """Why the writer process can no longer write (it exited before :meth:`finish`), or None."""
+        code = None if self._finishing else self._proc.poll()
+        return None if code is None else f"the bag's writer process exited with code {code}"
+
     def finish(self, timeout_s: float = 120.0) -> int:
         """End the input; the process finishes the bag. Returns the messages written; OSError when the
         process failed (its error is on stderr)."""
+        self._finishing = True
         out, _ = self._proc.communicate(timeout=timeout_s)
         if self._proc.returncode != 0:
             raise OSError(f"the bag's writer process exited with code {self._proc.returncode}")
@@ -123,6 +146,7 @@ def main(argv: list[str]) -> int:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     options = json.loads(argv[1])
+    apply_scheduling(SchedulingRequest(options["priority"]), "the recorder's writer process")
     sink = LocalSink(BagWriter(options["path"], flush_period_s=options["flush_period_s"],
                                compression=options["compression"], metadata=options["metadata"],
                                log_time=options["log_time"]))
@@ -143,7 +167,10 @@ def main(argv: list[str]) -> int:
     except OSError as exc:                     # a full or vanished disk
         print(f"[recorder writer] writing {options['path']} failed ({exc})", file=sys.stderr)
         return 1
-    print(json.dumps({"messages": total}), flush=True)
+    try:
+        print(json.dumps({"messages": total}), flush=True)
+    except BrokenPipeError:                    # the recorder's process is gone: nobody asks any more
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # (else again at exit: Python's docs)
     return 0
 
 

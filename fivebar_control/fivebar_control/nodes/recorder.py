@@ -16,7 +16,10 @@ Parameters (read-only unless said otherwise):
   log_time        auto | wall | sim: the clock of the messages' log times; auto = sim when the metadata
                   says mode: lockstep (then `ros2 bag play` replays at the sim pace), else wall
   writer          thread | process: where the bag is written (fivebar_control.bag.sink); process when
-                  the control path shares the recorder's process (a one-process lock-step cell)
+                  the control path shares the recorder's process (a one-process cell)
+  realtime_priority, realtime_lock_memory, realtime_cpus
+                  the node's scheduling (fivebar_msgs_py.realtime); the priority is also the writer
+                  process's (0: normal scheduling, also when the recorder's process runs SCHED_FIFO)
 
 ``message_counts`` counts the messages written per topic, keyed by the names of the ``topics``
 parameter (fivebar_msgs_py.layout names: 'joint_states', '/clock', ...); the bag holds the resolved
@@ -27,12 +30,14 @@ stamp seen); publish time = the message's own stamp (header stamp, the Clock val
 stamp_ns / state_stamp_ns field), else the log time. A topic's channel is created at its first
 message, with the publishers' offered QoS and type hash from the graph.
 
-In a one-process lock-step cell the topics of the intra-process bus (fivebar_msgs_py.intra_process) come
+In a one-process cell the topics of the intra-process bus (fivebar_msgs_py.intra_process) come
 from the bus, every sample in publish order; the rest, and everything across processes, over DDS.
 The subscription callbacks only take the receive time and queue the bytes: a writer thread encodes
 stamps, writes, compresses and flushes (zstd releases the GIL), or with ``writer: process`` hands the
 queue in batches to a writer process that does it (~1 us a message here instead of ~8 us under the
-process's GIL), so recording never delays a control callback of the same process. :meth:`Recorder.close` (on destruction, after SIGINT/SIGTERM through
+process's GIL), so recording never delays a control callback of the same process. The queue is handed
+on every DRAIN_PERIOD_S in batches of at most DRAIN_BATCH messages: pickling a batch holds the GIL
+(~0.2 us a message), 2,500 messages at once ~0.9 ms, a missed deadline of a real-time cell. :meth:`Recorder.close` (on destruction, after SIGINT/SIGTERM through
 ``run_nodes``) drains the queue - every message received so far - and finishes the bag.
 """
 from __future__ import annotations
@@ -50,8 +55,8 @@ from rclpy.node import Node
 
 from fivebar_msgs_py import layout, qos
 from fivebar_msgs_py.intra_process import BusSubscription
-from fivebar_msgs_py.node_tools import (ParameterRefused, ParameterSpec, declare_parameters, run_nodes,
-                                        subscribe_serialized, yaml_mapping_problem)
+from fivebar_msgs_py.node_tools import (REALTIME_PARAMETERS, ParameterRefused, ParameterSpec, declare_parameters,
+                                        run_nodes, subscribe_serialized, yaml_mapping_problem)
 
 from ..bag.definitions import message_class, type_hash, type_hash_from_endpoint
 from ..bag.sink import LocalSink, ProcessSink
@@ -73,6 +78,10 @@ MATCH_REPORT_PERIOD_S = 0.1
 
 #: Where the bag is written (parameter ``writer``): a thread, or a writer process (fivebar_control.bag.sink).
 WRITERS = ("thread", "process")
+#: The writer thread hands the queue to the sink at least this often [s] (also every flush_period_s / 4) ...
+DRAIN_PERIOD_S = 0.01
+#: ... in batches of at most this many messages (the GIL is held while a batch is pickled or written).
+DRAIN_BATCH = 256
 
 
 def _check_topics(value) -> str | None:
@@ -98,6 +107,7 @@ SPECS = (
                   choices=("auto",) + LOG_TIMES, read_only=True),
     ParameterSpec("writer", "thread", "where the bag is written: a thread of this process, or a writer "
                   "process (when the control path shares this process)", choices=WRITERS, read_only=True),
+    *REALTIME_PARAMETERS,
 )
 
 
@@ -138,10 +148,11 @@ class Recorder(Node):
         self.log_time = log_clock(values["log_time"], meta)
         options = dict(flush_period_s=values["flush_period_s"], compression=values["compression"],
                        metadata={CELL_METADATA: meta}, log_time=self.log_time)
-        self._sink = ProcessSink(self.path, **options) if values["writer"] == "process" else \
-            LocalSink(BagWriter(self.path, **options), yield_gil=True)
+        self._sink = ProcessSink(self.path, priority=values["realtime_priority"], **options) \
+            if values["writer"] == "process" else LocalSink(BagWriter(self.path, **options), yield_gil=True)
         self.flush_period_s = values["flush_period_s"]
         self._finished = False
+        self._failure: str | None = None
         self.message_counts: dict[str, int] = {}
         self._queue: collections.deque = collections.deque()
         self._wake = threading.Event()
@@ -211,20 +222,30 @@ class Recorder(Node):
 
     # ---- the writer thread -------------------------------------------------------------------------
     def _drain(self) -> None:
-        """Hand the queued messages to the sink in one batch (written here, letting the executor's thread
-        run after each one, or by the writer process)."""
+        """Hand the queued messages to the sink in batches of at most DRAIN_BATCH (written here, letting
+        the executor's thread run after each one, or by the writer process); an empty batch when the
+        queue is empty (a quiet chunk is still flushed on time)."""
         queue = self._queue
-        self._sink.send([queue.popleft() for _ in range(len(queue))])
+        while True:
+            self._sink.send([queue.popleft() for _ in range(min(len(queue), DRAIN_BATCH))])
+            if not queue:
+                return
 
     def _write_loop(self) -> None:
         try:
             while not self._closing:
-                self._wake.wait(self.flush_period_s / 4.0)
+                self._wake.wait(min(self.flush_period_s / 4.0, DRAIN_PERIOD_S))
                 self._wake.clear()
                 self._drain()
         except OSError as exc:   # a full or vanished disk, a dead writer process: say so once, stop receiving
             self._closing = True
-            self.get_logger().error(f"writing {self.path} failed ({exc}); recording stopped")
+            self._failure = f"writing {self.path} failed ({exc})"
+            self.get_logger().error(f"{self.failure()}; recording stopped")
+
+    def failure(self) -> str | None:
+        """Why the recorder can no longer write its bag (its writer process dead, a full disk), or None."""
+        sink = self._sink.failure()
+        return f"writing {self.path} failed ({sink})" if sink else self._failure
 
     def _on_change(self, name: str, value) -> None:
         if name == "flush_period_s":
