@@ -90,3 +90,15 @@ def test_cache_follows_edits_of_the_formulas_it_compiles_and_falls_back_to_tmpdi
     after = run_driven_plant(False, env)
     assert after["state"] != before["state"]
     assert after["state"] == run_driven_plant(True, env)["state"]
+
+
+def test_a_new_plant_has_its_period_kernel_ready_before_its_first_step():
+    """FiveBarPlant loads (or compiles) the compiled period when it is built: with a cold cache the
+    compile took ~0.9 s, which in a real-time run landed in a period (867 periods missed at once)."""
+    code = ("import json; from fivebar_sim import kkt_kernels; from fivebar_sim.parameters import load_parameters\n"
+            "from fivebar_sim.plant import FiveBarPlant\n"
+            "before = len(kkt_kernels.period.signatures)\n"
+            "FiveBarPlant(load_parameters(), (0.0, 0.15), backend='kkt')\n"
+            "print(json.dumps([before, len(kkt_kernels.period.signatures)]))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    assert json.loads(out.stdout) == [0, 1]

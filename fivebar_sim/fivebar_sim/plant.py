@@ -127,6 +127,9 @@ class FiveBarPlant:
         self._imu_gain = 1.0 - math.exp(-2.0 * math.pi * params.imu_bandwidth_hz * self.dt) \
             if params.imu_bandwidth_hz > 0.0 else None
         self._ydd = self.dyn.acceleration(self.y, self.applied)
+        # the period's compiled kernel loads now (or compiles, ~1 s with a cold cache: a fresh clone's first
+        # real-time run lost 867 periods to it mid-run, a watchdog fault), never in a period of the run
+        self.dyn.advance(self.y, self.applied, self.dt / self.substeps, self.substeps)
 
     @property
     def time_s(self) -> float:
