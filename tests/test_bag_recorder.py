@@ -249,3 +249,35 @@ def test_the_writer_process_runs_at_the_recorder_s_priority_and_its_death_is_the
         assert "exited with code -9" in (r.failure() or "")
     finally:
         r.destroy_node()
+
+
+def test_the_recorder_reports_its_matches_often_until_the_plant_has_started_then_once_a_second(ctx, tmp_path):
+    """The plant's start waits for the recorder's match report (10 Hz); once a joint_states sample is
+    recorded the report only informs, once a second (each costs the executor's thread graph queries)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from sensor_msgs.msg import JointState
+    from fivebar_control.nodes import recorder as rec
+    r = Recorder(context=ctx, parameter_overrides=[Parameter("path", value=str(tmp_path / "m.mcap")),
+                                                   Parameter("topics", value=["joint_states"])])
+    node = rclpy.create_node("match_watcher", context=ctx)
+    reports = []
+    node.create_subscription(DiagnosticArray, layout.DIAGNOSTICS, lambda m: reports.extend(
+        time.monotonic() for s in m.status if s.name == rec.MATCH_STATUS), qos.STREAM)
+    pub = node.create_publisher(JointState, layout.JOINT_STATES, qos.STREAM)
+    ex = make_executor("events", ctx)
+    ex.add_node(r)
+    ex.add_node(node)
+    try:
+        assert _spin(ex, ctx, lambda: len(reports) >= 4, 10.0), "no match reports before the start"
+        t_before = reports[-1] - reports[-4]
+        pub.publish(convert.joint_state_msg(0, [0.0] * 5, [0.0] * 5, (0.0, 0.0)))
+        assert _spin(ex, ctx, lambda: r.message_counts[layout.JOINT_STATES] == 1, 5.0)
+        _spin(ex, ctx, lambda: False, 2 * rec.MATCH_REPORT_PERIOD_S)       # the switch is at the next report
+        n0 = len(reports)
+        _spin(ex, ctx, lambda: len(reports) >= n0 + 2, 10.0)
+        assert len(reports) >= n0 + 2, "the reports stopped"
+        t_after = reports[-1] - reports[-2]
+    finally:
+        r.destroy_node()
+        node.destroy_node()
+    assert t_before / 3 < 0.5 * rec.MATCH_REPORT_RUNNING_PERIOD_S < t_after, (t_before, t_after)

@@ -72,9 +72,13 @@ ARRAY_STAMP_INDEX = {layout.COMMAND: layout.COMMAND_FIELDS.index("state_stamp_ns
                      layout.PLANT_TRUTH: layout.TRUTH_FIELDS.index("stamp_ns")}
 
 
-#: The recorder's report of its matched publishers (DiagnosticStatus name, and how often) [s].
+#: The recorder's report of its matched publishers (DiagnosticStatus name, and how often) [s] ...
 MATCH_STATUS = layout.RECORDER_MATCH_STATUS
 MATCH_REPORT_PERIOD_S = 0.1
+#: ... and how often once it has recorded a joint_states sample (the plant's start, which waits for the
+#: report, is behind it) [s]: a report costs ~0.6 ms of the executor's thread (graph queries), in a
+#: one-process real-time cell the control path's thread.
+MATCH_REPORT_RUNNING_PERIOD_S = 1.0
 
 #: Where the bag is written (parameter ``writer``): a thread, or a writer process (fivebar_control.bag.sink).
 WRITERS = ("thread", "process")
@@ -169,7 +173,7 @@ class Recorder(Node):
             self._subs.append(sub)
             self.message_counts[rel] = 0
         self._pub_matches = self.create_publisher(DiagnosticArray, layout.DIAGNOSTICS, qos.STREAM)
-        self.create_timer(MATCH_REPORT_PERIOD_S, self._report_matches)
+        self._match_timer = self.create_timer(MATCH_REPORT_PERIOD_S, self._report_matches)
         self._thread = threading.Thread(target=self._write_loop, name="recorder-writer", daemon=True)
         self._thread.start()
         self.get_logger().info(f"recording {len(self._subs)} topics to {self.path} (log time: {self.log_time})")
@@ -177,7 +181,12 @@ class Recorder(Node):
     # ---- callbacks (the executor's thread: receive time and a queue append, nothing else) -----------
     def _report_matches(self) -> None:
         """Publishers matched per recorded topic (the DDS match, not the graph's list), on `diagnostics`:
-        the plant starts once the recorder has matched every topic it must record."""
+        the plant starts once the recorder has matched every topic it must record; less often once the
+        plant has started."""
+        if self.message_counts.get(layout.JOINT_STATES) and \
+                self._match_timer.timer_period_ns < MATCH_REPORT_RUNNING_PERIOD_S * 1e9:
+            self.destroy_timer(self._match_timer)   # (a cancelled timer of the EventsExecutor kept firing)
+            self._match_timer = self.create_timer(MATCH_REPORT_RUNNING_PERIOD_S, self._report_matches)
         status = DiagnosticStatus(name=MATCH_STATUS, hardware_id="fivebar", level=DiagnosticStatus.OK,
                                   message="matched publishers per topic")
         status.values = [KeyValue(key=rel, value=str(n)) for rel, n in self.matched_publishers().items()]
