@@ -196,10 +196,14 @@ def test_faults_realtime_one_process_stalled_whole_cell_zeroes_the_torque_and_re
     record, _ = read_run(run.bag_path)
     samples = stamps(run.bag_path, layout.JOINT_STATES)
     index = (samples - samples[0]) // 1_000_000
-    stalled_at = index[min(np.searchsorted(samples, out["fault_ns"]), len(samples) - 1)]
+    # the stall in the record: the plant's catch-up, the largest jump of the sample index (~200 periods;
+    # the stamps are on the robot's grid, which starts at the first answer, not on the wall clock)
+    jump = int(np.argmax(np.diff(index)))
+    assert index[jump + 1] - index[jump] >= 150, f"no catch-up of ~200 periods in the record (largest {np.diff(index).max()})"
+    stalled_at = index[jump]
     log = fault_log(loop["watchdog_fault_log"])
-    assert any(zero >= stalled_at for zero, _ in log), f"no watchdog fault after sample {stalled_at}: {log}"
-    runs = [(a, b) for a, b in zero_torque_runs(record.applied_torque) if samples[b] >= out["fault_ns"]]
+    assert any(zero > stalled_at for zero, _ in log), f"no watchdog fault after sample {stalled_at}: {log}"
+    runs = [(a, b) for a, b in zero_torque_runs(record.applied_torque) if b > jump]
     assert runs, "the watchdog never zeroed the torque after the stall"
     # the first zero run after the stall is the watchdog's; later ones may be the controllers' own exact
     # zero on a held pose at rest (CI: a later fault after the plan's end, then rest until the run ended)
