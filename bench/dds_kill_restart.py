@@ -1,6 +1,6 @@
 """Does a subscriber restarted after SIGKILL receive again? Fast DDS alone, no cell (issue 9).
 
-    .venv/bin/python bench/dds_kill_restart.py [--trials 10] [--udp-only] [--no-kill] [--clean-shm]
+    .venv/bin/python bench/dds_kill_restart.py [--trials 10] [--udp-only] [--no-kill] [--clean-shm] [--fresh-id]
 
 A publisher process sends a reliable 1 kHz stream (the cell's per-period QoS: reliable, keep last
 2000); a subscriber process receives it for 2 s and is killed with SIGKILL; a new subscriber process
@@ -15,7 +15,8 @@ killed: 6 of 12 restarted subscribers received (other runs: 4 of 6, 8 of 8, 5 of
 nothing in 3 s; the control ``--no-kill`` (the previous subscriber ends on SIGTERM and closes its
 shared-memory port): 12 of 12; ``--udp-only`` with SIGKILL: 8 of 8 and 5 of 6; ``--restart-delay 3.5``
 with SIGKILL: 8 of 8, with Fast DDS's 20 s participant lease as with a 3 s one (so the restart need not
-wait for the dead participant to be dropped, only a few seconds: fivebar_control.cell.MIN_RESTART_DELAY_S).
+wait for the dead participant to be dropped, only a few seconds: the cell waited 3.5 s, until the
+fresh participant ID below).
 ``--clean-shm`` (the killed subscriber's segment and port files removed before the restart): 4 of 8, no
 better: the files left behind are not what loses the restarted reader (the cell removes the segments,
 they hold tmpfs memory: fivebar_msgs_py.dds.shm). So the shared-memory transport right after a SIGKILLed participant is what loses the restarted reader: the killed-CTC recovery
@@ -23,6 +24,13 @@ of the per-node cell (tests/test_faults_cell.py, xfail), where the restarted con
 gets no samples, and where once a surviving writer (the plant) blocked for good inside Fast DDS
 (DataWriterHistory::remove_min_change waiting on the flow controller's mutex). Upstream:
 eProsima/Fast-DDS issues 5053 and 5469, PR 4728 (zombie shared-memory ports).
+
+Why (2026-12-14): Fast DDS gives the restarted subscriber the lowest free participant ID, the killed
+one's (read from the UDP ports each bound: ID 1 both, 8 of 8 trials), and with it the same
+shared-memory port number, into which the publisher keeps writing through the port it opened for the
+dead subscriber. ``--fresh-id`` restarts the subscriber with a profile that fixes an ID nobody had
+(fivebar_msgs_py.dds.participant, what the cell's supervisor does): 8 of 8 received at once, each the
+whole 3 s of the stream (5 of 8 in the same minute with the ID reused, and those received ~1 s of it).
 """
 from __future__ import annotations
 
@@ -35,7 +43,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from fivebar_msgs_py.dds import PROFILE
+from fivebar_msgs_py.dds import PROFILE, PROFILE_VARIABLES
+from fivebar_msgs_py.dds.participant import fresh_participant_id, profile_with_participant_id
 from fivebar_msgs_py.dds.shm import lock_held, remove_zombie_segments
 
 PUBLISHER = """
@@ -109,6 +118,8 @@ def main() -> int:
     ap.add_argument("--clean-shm", action="store_true",
                     help="remove the killed subscriber's shared-memory segment and ports before the restart "
                          "(segments: fivebar_msgs_py.dds.shm; ports as Fast DDS's `fastdds shm clean`)")
+    ap.add_argument("--fresh-id", action="store_true",
+                    help="restart the subscriber with a participant ID nobody had (the cell's supervisor does)")
     args = ap.parse_args()
     env = dict(os.environ, ROS_DOMAIN_ID=os.environ.get("ROS_DOMAIN_ID", "69"))
     with tempfile.TemporaryDirectory() as tmp:
@@ -134,8 +145,14 @@ def main() -> int:
                 if args.clean_shm:
                     print(f"  {remove_zombie_segments(min_age_s=0.0)}; {remove_zombie_ports()} zombie ports removed",
                           flush=True)
+                restart_env = env
+                if args.fresh_id:
+                    fresh = profile_with_participant_id(env[PROFILE_VARIABLES[0]],
+                                                        fresh_participant_id(int(env["ROS_DOMAIN_ID"]), set()),
+                                                        Path(tmp) / "fresh.xml")
+                    restart_env = dict(env, **{v: str(fresh) for v in PROFILE_VARIABLES})
                 cpu0 = main_thread_cpu_s(publisher.pid)
-                restarted = subprocess.run([sys.executable, "-c", SUBSCRIBER, str(RECEIVE_S)], env=env,
+                restarted = subprocess.run([sys.executable, "-c", SUBSCRIBER, str(RECEIVE_S)], env=restart_env,
                                            capture_output=True, text=True, timeout=60)
                 cpu = main_thread_cpu_s(publisher.pid) - cpu0
                 got = int(restarted.stdout.strip() or 0)
@@ -151,7 +168,8 @@ def main() -> int:
             publisher.wait()
     mode = ("UDPv4 on 127.0.0.1 only" if args.udp_only else "LOCALHOST: shared memory + UDP") + \
         (", previous subscriber interrupted (control)" if args.no_kill else ", previous subscriber killed") + \
-        (", its shared-memory files removed" if args.clean_shm else "")
+        (", its shared-memory files removed" if args.clean_shm else "") + \
+        (", restarted with a fresh participant ID" if args.fresh_id else "")
     print(f"{mode}: {received} of {args.trials} restarted subscribers received; publisher stalled in {stalls}")
     return 0
 

@@ -99,16 +99,13 @@ def zero_torque_runs(applied: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(edges[::2], edges[1::2] - 1))
 
 
-# Known and open (issue 9): after a SIGKILL, a CTC restarted at once was matched but often received no
-# sample (Fast DDS 2.14's shared memory right after a killed participant; rmw_fastrtps adds that
-# transport whenever discovery is LOCALHOST). Reproduced without the cell by bench/dds_kill_restart.py:
-# 6 of 12 restarted subscribers received at once after SIGKILL, 8 of 8 after 3.5 s, 12 of 12 after
-# SIGTERM. With the cell's 3.5 s restart delay (cell.MIN_RESTART_DELAY_S) 3 of 6 runs passed (3 of 9
-# before it); the failures: a restarted CTC that never answered, the watchdog's wait measured from the
-# bag over its bound (45, 53 periods: an upper bound that overstated it, now taken from the plant's
-# fault log), a recorder that did not stop within 3 s (the per-node real-time
-# layout is CPU-bound on 2 cores). Before the delay 3 of 9 runs passed, once with the plant blocked for good inside a
-# Fast DDS write. The stalled supervisor (SIGSTOP, no death) recovers.
+# Known and open (issue 9): after a SIGKILL, a CTC restarted with the dead one's Fast DDS participant ID
+# (Fast DDS's choice) was matched but often received nothing (its shared-memory port number was the dead
+# one's; bench/dds_kill_restart.py: 5 of 8 received, 8 of 8 with a fresh ID, which the supervisor now
+# gives every restart). What still fails in some runs is CPU: this layout keeps both cores busy at
+# SCHED_FIFO and the restarted process, importing at normal priority, answered only after the plan's end
+# (a failed run's bag: no ctc/command for 14 s after the kill). The stalled supervisor (SIGSTOP, no
+# death) recovers.
 KILLED_CTC_RECOVERY = pytest.mark.xfail(reason="killed CTC across processes in real time: CPU-bound layout, "
                                         "Fast DDS shared memory after SIGKILL (open, issue 9)", strict=False)
 

@@ -1,6 +1,6 @@
 """ProcessSupervisor (fivebar_control.supervision, ROS-free): restarts of a dead restartable node wait
-the back-off and never less than the minimum delay (the cell's DDS lease); a node that may not be
-restarted ends the run."""
+the back-off and get a Fast DDS participant ID of their own; a node that may not be restarted ends the
+run."""
 from __future__ import annotations
 
 import sys
@@ -21,20 +21,55 @@ def poll_until(procs: ProcessSupervisor, done, timeout_s: float = 20.0) -> None:
         time.sleep(0.01)
 
 
-@pytest.mark.parametrize("backoff_s, min_restart_delay_s", [(0.01, 0.6), (0.8, 0.1)],
-                         ids=["minimum-delay-longer", "backoff-longer"])
-def test_supervision_restart_waits_for_the_backoff_and_the_minimum_delay(backoff_s, min_restart_delay_s):
-    procs = ProcessSupervisor({"dies": DIES}, env={}, restartable=("dies",), max_restarts=1, backoff_s=backoff_s,
-                              min_restart_delay_s=min_restart_delay_s, log=lambda text: None)
+def test_supervision_restart_waits_for_the_backoff_doubling_per_restart():
+    procs = ProcessSupervisor({"dies": DIES}, env={}, restartable=("dies",), max_restarts=2, backoff_s=0.3,
+                              log=lambda text: None)
     procs.start()
     try:
-        poll_until(procs, lambda: procs.restarts["dies"] == 1)
-        first = procs.exits[0]
-        assert first.restarted_after_s is not None and first.restarted_after_s >= max(backoff_s, min_restart_delay_s)
-        with pytest.raises(NodeFailure, match="restarted 1 times already"):
+        poll_until(procs, lambda: procs.restarts["dies"] == 2)
+        first, second = procs.exits[:2]
+        assert first.restarted_after_s >= 0.3 and second.restarted_after_s >= 0.6
+        with pytest.raises(NodeFailure, match="restarted 2 times already"):
             poll_until(procs, lambda: False, timeout_s=5.0)
     finally:
         procs.stop()
+
+
+def test_supervision_a_restarted_node_gets_a_participant_id_no_participant_of_the_run_had(tmp_path):
+    """Fast DDS gives a new participant the lowest free ID: a node restarted after a SIGKILL took the dead
+    node's, and with it the shared-memory port the surviving writers still wrote into. Each restart
+    runs with a profile (the cell's, plus participantID) fixing an ID not handed out before."""
+    import os
+    import xml.etree.ElementTree as ET
+    from fivebar_msgs_py.dds import PROFILE, PROFILE_VARIABLES
+    from fivebar_msgs_py.dds.participant import NAMESPACE, PROBED_PARTICIPANT_IDS
+    seen = tmp_path / "profiles.txt"
+    node = [sys.executable, "-c", f"import os, sys; open({str(seen)!r}, 'a').write("
+            f"os.environ[{PROFILE_VARIABLES[0]!r}] + ' ' + os.environ[{PROFILE_VARIABLES[1]!r}] + '\\n'); sys.exit(1)"]
+    env = {"ROS_DOMAIN_ID": "97", PROFILE_VARIABLES[0]: str(PROFILE), PROFILE_VARIABLES[1]: str(PROFILE)}
+    procs = ProcessSupervisor({"node": node}, env=env, restartable=("node",), max_restarts=2, backoff_s=0.01,
+                              log=lambda text: None)
+    procs.start()
+    ids = []
+    try:
+        with pytest.raises(NodeFailure):
+            poll_until(procs, lambda: False, timeout_s=10.0)
+        lines = [line.split() for line in seen.read_text().splitlines()]
+        assert len(lines) == 3 and lines[0] == [str(PROFILE)] * 2     # the first start: the cell's profile
+        ns = f"{{{NAMESPACE}}}"
+        for fastrtps, fastdds in lines[1:]:
+            assert fastrtps == fastdds != str(PROFILE)
+            root = ET.parse(fastrtps).getroot()
+            participant = root.find(f"{ns}profiles/{ns}participant[@is_default_profile='true']")
+            ids.append(int(participant.find(f"{ns}rtps/{ns}participantID").text))
+            # the cell's transports are kept
+            assert [t.text for t in participant.findall(f"{ns}rtps/{ns}userTransports/{ns}transport_id")] == \
+                [t.text for t in ET.parse(PROFILE).getroot().iter(f"{ns}transport_id")][:2]
+    finally:
+        procs.stop()
+    assert len(set(ids)) == 2 and all(0 <= i < PROBED_PARTICIPANT_IDS for i in ids)
+    assert procs.participant_ids == {"node": ids[-1]}
+    assert procs._profiles is None and not os.path.exists(lines[1][0])     # removed at the stop
 
 
 def test_supervision_a_node_that_may_not_be_restarted_ends_the_run():

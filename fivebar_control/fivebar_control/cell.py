@@ -67,10 +67,6 @@ RESTARTABLE = ("trajectory_generator", "ctc_controller", "vc_controller", "super
 WATCHER_POLL_PERIOD_S = 0.1
 #: Nodes with a file to finalise when their cell dies: they get SIGTERM, the others SIGKILL (supervision).
 FINALISING_NODES = ("recorder",)
-#: A dead node is restarted no sooner than this after its death [s] (ProcessSupervisor): a subscriber
-#: restarted at once after a SIGKILL is matched but receives nothing over Fast DDS shared memory in about
-#: half the trials, 3.5 s later in every trial (bench/dds_kill_restart.py: 6 of 12 at 0 s, 8 of 8 at 3.5 s).
-MIN_RESTART_DELAY_S = 3.5
 #: What happened to the run itself, in its summary: the signal that ended it early, node restarts.
 RUN_EVENTS = ("interrupted_by", "supervision")
 STATE_SUBSCRIBERS = 5  # trajectory_generator, ctc, vc, supervisor, recorder
@@ -335,8 +331,7 @@ def node_processes(scenario: Scenario, params: dict[str, dict], names, restartab
                                     finalises=n in FINALISING_NODES)
                     for n in names}
     try:
-        yield ProcessSupervisor(commands, ros_environment(), restartable=restartable,
-                                min_restart_delay_s=MIN_RESTART_DELAY_S)
+        yield ProcessSupervisor(commands, ros_environment(), restartable=restartable)
     finally:
         if params_file is not None:
             params_file.unlink(missing_ok=True)

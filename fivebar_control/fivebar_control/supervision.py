@@ -1,10 +1,10 @@
 """Supervision of a cell run as one process per node, like launch's ``respawn`` (ROS-free).
 
 A node process that dies is restarted after a back-off (``backoff_s`` doubling per restart, at most
-``max_restarts`` per node; never sooner than ``min_restart_delay_s``: a node restarted at once after
-a SIGKILL is often matched but receives nothing, bench/dds_kill_restart.py) when it is one of the
-``restartable`` nodes; meanwhile the plant goes on and
-its watchdog brings the torque to zero. A node that may not be restarted (the plant: a new one would
+``max_restarts`` per node) when it is one of the ``restartable`` nodes, with a Fast DDS participant ID
+that no participant of the run had (fivebar_msgs_py.dds.participant: with the dead node's ID, which
+Fast DDS hands out again, a node restarted after a SIGKILL was often matched but received nothing);
+meanwhile the plant goes on and its watchdog brings the torque to zero. A node that may not be restarted (the plant: a new one would
 restart the physics; the recorder: a new one would refuse the existing bag) or that has used up its
 restarts ends the run with :class:`NodeFailure`.
 
@@ -27,12 +27,17 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 from typing import Callable
 
+from fivebar_msgs_py.dds import PROFILE_VARIABLES
+from fivebar_msgs_py.dds.participant import fresh_participant_id, profile_with_participant_id
 from fivebar_msgs_py.dds.shm import remove_zombie_segments
 from fivebar_msgs_py.realtime import CELL_PID_VARIABLE
 
@@ -73,8 +78,7 @@ class ProcessSupervisor:
     """Starts, watches, restarts and stops the node processes of one cell run."""
 
     def __init__(self, commands: dict[str, list[str]], env: dict[str, str], restartable=(),
-                 max_restarts: int = 3, backoff_s: float = 0.2, min_restart_delay_s: float = 0.0,
-                 log: Callable[[str], None] | None = None):
+                 max_restarts: int = 3, backoff_s: float = 0.2, log: Callable[[str], None] | None = None):
         self.commands = commands
         # the children know their cell (realtime.cell_gone); spawned from the thread that supervises
         # (PR_SET_PDEATHSIG fires when the spawning thread ends)
@@ -82,7 +86,6 @@ class ProcessSupervisor:
         self.restartable = frozenset(restartable)
         self.max_restarts = max_restarts
         self.backoff_s = backoff_s
-        self.min_restart_delay_s = min_restart_delay_s
         self.log = log or (lambda text: print(f"[fivebar cell] {text}", file=sys.stderr))
         self.procs: dict[str, subprocess.Popen] = {}
         self.restarts = {name: 0 for name in commands}
@@ -90,6 +93,8 @@ class ProcessSupervisor:
         self._due: dict[str, float] = {}           # node -> monotonic time of its restart
         self._t0 = time.monotonic()
         self.shm_segments_removed = 0
+        self.participant_ids: dict[str, int] = {}   # restarted node -> the fresh participant ID it got
+        self._profiles: Path | None = None          # their Fast DDS profiles (a temporary directory)
 
     def start(self) -> None:
         self._t0 = time.monotonic()
@@ -105,8 +110,20 @@ class ProcessSupervisor:
         if result.segments_removed:
             self.log(str(result))
 
-    def _spawn(self, name: str) -> None:
-        self.procs[name] = subprocess.Popen(self.commands[name], env=self.env)
+    def _spawn(self, name: str, restart: bool = False) -> None:
+        env = self.env
+        if restart:
+            # a participant ID that no participant of this run had: with the dead node's ID (Fast DDS's
+            # choice) surviving writers kept writing into the dead shared-memory port
+            if self._profiles is None:
+                self._profiles = Path(tempfile.mkdtemp(prefix="fivebar-dds-"))
+            participant_id = fresh_participant_id(int(env.get("ROS_DOMAIN_ID") or 0),
+                                                  set(self.participant_ids.values()))
+            self.participant_ids[name] = participant_id
+            profile = profile_with_participant_id(env.get(PROFILE_VARIABLES[0]), participant_id,
+                                                  self._profiles / f"{name}-{self.restarts[name]}.xml")
+            env = {**env, **{v: str(profile) for v in PROFILE_VARIABLES}}
+        self.procs[name] = subprocess.Popen(self.commands[name], env=env)
 
     def poll(self) -> None:
         """Handle exits and due restarts; raises NodeFailure for a death the run cannot survive."""
@@ -123,7 +140,7 @@ class ProcessSupervisor:
                     "refused its parameters" if proc.returncode == REFUSED_EXIT_CODE else \
                     f"was restarted {self.restarts[name]} times already"
                 raise NodeFailure(f"node {name} exited (code {proc.returncode}) and {why}")
-            delay = max(self.backoff_s * 2 ** self.restarts[name], self.min_restart_delay_s)
+            delay = self.backoff_s * 2 ** self.restarts[name]
             self._due[name] = now + delay
             self.log(f"node {name} exited (code {proc.returncode}); restarting it in {delay:.2f} s")
         for name, due in list(self._due.items()):
@@ -132,7 +149,7 @@ class ProcessSupervisor:
                 self.restarts[name] += 1
                 exit_ = next(e for e in reversed(self.exits) if e.node == name)
                 exit_.restarted_after_s = now - self._t0 - exit_.time_s
-                self._spawn(name)
+                self._spawn(name, restart=True)
 
     def poller(self, period_s: float, *checks: Callable[[], None]) -> Callable[[], None]:
         """A check to call as often as wanted (a spin loop's every turn): :meth:`poll`, then each of
@@ -174,6 +191,9 @@ class ProcessSupervisor:
                     self.procs[n].wait()
         if any(p.returncode < 0 for p in self.procs.values()):
             self._remove_zombie_shm()
+        if self._profiles is not None:
+            shutil.rmtree(self._profiles, ignore_errors=True)
+            self._profiles = None
 
     def report(self) -> dict:
         """Restarts per node and every unplanned exit, with the time each node was down [s]."""
