@@ -102,12 +102,13 @@ def zero_torque_runs(applied: np.ndarray) -> list[tuple[int, int]]:
 # Known and open (issue 9): after a SIGKILL, a CTC restarted with the dead one's Fast DDS participant ID
 # (Fast DDS's choice) was matched but often received nothing (its shared-memory port number was the dead
 # one's; bench/dds_kill_restart.py: 5 of 8 received, 8 of 8 with a fresh ID, which the supervisor now
-# gives every restart). What still fails in some runs is CPU: this layout keeps both cores busy at
-# SCHED_FIFO and the restarted process, importing at normal priority, answered only after the plan's end
-# (a failed run's bag: no ctc/command for 14 s after the kill). The stalled supervisor (SIGSTOP, no
-# death) recovers.
+# gives every restart). A restarted process importing at normal priority beside this CPU-bound layout
+# (both cores at SCHED_FIFO) answered only after 9.5-15 s: a restart now activates a warm spare (3.7 s).
+# What still fails in some runs (2 of 7): the whole graph silent for seconds, the plant blocked inside
+# Fast DDS (it did not stop on SIGINT), the run timed out. The stalled supervisor (SIGSTOP, no death)
+# recovers.
 KILLED_CTC_RECOVERY = pytest.mark.xfail(reason="killed CTC across processes in real time: CPU-bound layout, "
-                                        "Fast DDS shared memory after SIGKILL (open, issue 9)", strict=False)
+                                        "Fast DDS stalls in some runs (open, issue 9)", strict=False)
 
 
 @pytest.mark.parametrize("fault_kind", [pytest.param("kill-ctc", marks=KILLED_CTC_RECOVERY),

@@ -112,3 +112,48 @@ def test_supervision_removes_the_shared_memory_files_a_killed_node_leaves(tmp_pa
         poll_until(procs, lambda: procs.restarts["node"] == 1)
     finally:
         procs.stop()
+
+
+def test_supervision_a_restart_activates_a_warm_spare_that_has_done_its_imports(tmp_path):
+    """warm_spares: beside each restartable node a spare process imports the node's module and waits; a
+    restart activates it (no import on the restart's path: measured, a real-time cell across processes
+    starved a restart importing at normal priority for 14 s), a new spare follows while restarts remain,
+    and stop() ends the spares too."""
+    import json
+    import os
+    import psutil
+    from fivebar_control.supervision import node_command
+    log = tmp_path / "log.jsonl"
+    (tmp_path / "slow_node.py").write_text(
+        "import json, os, sys, time\n"
+        f"LOG = {str(log)!r}\n"
+        "def note(what):\n"
+        "    open(LOG, 'a').write(json.dumps([what, os.getpid(), time.monotonic()]) + '\\n')\n"
+        "time.sleep(0.6)                      # a slow import\n"
+        "note('imported')\n"
+        "def main():\n"
+        "    note('ran')\n"
+        "    time.sleep(1.5 if sum(1 for line in open(LOG) if 'ran' in line) < 3 else 30)   # then it dies\n"
+        "    return 1\n")
+    env = {**os.environ, "ROS_DOMAIN_ID": "96",
+           "PYTHONPATH": os.pathsep.join([str(tmp_path), os.environ.get("PYTHONPATH", "")])}
+    procs = ProcessSupervisor({"node": node_command("slow_node", "main", [])}, env=env, restartable=("node",),
+                              max_restarts=3, backoff_s=0.05, warm_spares=True, log=lambda text: None)
+    procs.start()
+    try:
+        def ran() -> int:
+            return sum(1 for line in log.read_text().splitlines() if "ran" in line) if log.exists() else 0
+        poll_until(procs, lambda: ran() == 3 and len(procs.exits) == 2)
+        events = [json.loads(line) for line in log.read_text().splitlines()]
+        imported = {pid: t for what, pid, t in events if what == "imported"}
+        runs = [(pid, t) for what, pid, t in events if what == "ran"]
+        assert len(runs) == 3 and len(procs.exits) == 2
+        for (pid, t), exit_ in zip(runs[1:], procs.exits):
+            # the restart ran in a process that had imported before the death it replaces
+            assert imported[pid] < procs._t0 + exit_.time_s and t - (procs._t0 + exit_.time_s) < 0.5
+        assert len(procs.participant_ids) == 1
+        children = psutil.Process().children()
+        assert len(children) == 2                     # the running node and its next spare
+    finally:
+        procs.stop(grace_s=1.0)
+    assert not [c for c in children if c.is_running() and c.status() != psutil.STATUS_ZOMBIE]

@@ -317,10 +317,10 @@ def recorder_failure(recorder) -> None:
 
 
 @contextlib.contextmanager
-def node_processes(scenario: Scenario, params: dict[str, dict], names, restartable=()):
+def node_processes(scenario: Scenario, params: dict[str, dict], names, restartable=(), warm_spares: bool = False):
     """A ProcessSupervisor (not started) of the nodes ``names``, each run as its console script with
     ``-r __node:=<name> --params-file F``, one parameter file F for all of them, removed on exit; no
-    process for no names."""
+    process for no names. ``warm_spares``: a spare process per restartable node (ProcessSupervisor)."""
     commands, params_file = {}, None
     if names:
         with tempfile.NamedTemporaryFile("w", suffix=".yaml", delete=False) as f:
@@ -331,7 +331,7 @@ def node_processes(scenario: Scenario, params: dict[str, dict], names, restartab
                                     finalises=n in FINALISING_NODES)
                     for n in names}
     try:
-        yield ProcessSupervisor(commands, ros_environment(), restartable=restartable)
+        yield ProcessSupervisor(commands, ros_environment(), restartable=restartable, warm_spares=warm_spares)
     finally:
         if params_file is not None:
             params_file.unlink(missing_ok=True)
@@ -344,7 +344,10 @@ def run_processes(scenario: Scenario, params: dict[str, dict], timeout_s: float 
     from diagnostic_msgs.msg import DiagnosticArray
     from fivebar_msgs_py import qos
 
-    with node_processes(scenario, params, list(cell_nodes(scenario)), restartable=RESTARTABLE) as procs:
+    # real time: a restart activates a spare that has done its imports; one importing then, at normal
+    # priority beside the cell's SCHED_FIFO processes on both cores, answered only after 14 s (measured)
+    with node_processes(scenario, params, list(cell_nodes(scenario)), restartable=RESTARTABLE,
+                        warm_spares=params["plant"]["mode"] == "realtime") as procs:
         context = Context()
         # no /rosout writer (this monitor logs nothing there): seen once after a killed node, destroying it
         # at shutdown deadlocked inside Fast DDS 2.14 (the event thread checking the dead peer's lease waited

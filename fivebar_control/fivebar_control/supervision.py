@@ -4,7 +4,10 @@ A node process that dies is restarted after a back-off (``backoff_s`` doubling p
 ``max_restarts`` per node) when it is one of the ``restartable`` nodes, with a Fast DDS participant ID
 that no participant of the run had (fivebar_msgs_py.dds.participant: with the dead node's ID, which
 Fast DDS hands out again, a node restarted after a SIGKILL was often matched but received nothing);
-meanwhile the plant goes on and its watchdog brings the torque to zero. A node that may not be restarted (the plant: a new one would
+meanwhile the plant goes on and its watchdog brings the torque to zero. With ``warm_spares`` each
+restartable node has a spare process that has done its imports (~1 s of CPU) and waits
+(:func:`wait_if_spare`): a restart activates it. Measured: in a real-time cell across processes (both
+cores at SCHED_FIFO) a restarted CTC importing at normal priority answered only after 14 s. A node that may not be restarted (the plant: a new one would
 restart the physics; the recorder: a new one would refuse the existing bag) or that has used up its
 restarts ends the run with :class:`NodeFailure`.
 
@@ -25,6 +28,7 @@ load average 65).
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import shutil
@@ -50,6 +54,19 @@ _BOOTSTRAP = "import signal; signal.signal(signal.SIGINT, signal.SIG_IGN); " \
 
 #: Exit code of run_nodes for a refused parameter: a restart would be refused the same way.
 REFUSED_EXIT_CODE = 2
+#: "1" in a warm spare's environment: the node process does its imports, then waits (wait_if_spare).
+SPARE_VARIABLE = "FIVEBAR_SPARE"
+#: What the supervisor writes on a spare's stdin to activate it.
+ACTIVATE = b"run\n"
+
+
+def wait_if_spare() -> None:
+    """In a warm spare (SPARE_VARIABLE): block until the supervisor activates it (a line on stdin); exit
+    quietly when stdin closes without one (the run ended). Elsewhere: nothing."""
+    if os.environ.pop(SPARE_VARIABLE, "") != "1":
+        return
+    if not sys.stdin.buffer.readline():
+        sys.exit(0)
 
 
 class NodeFailure(RuntimeError):
@@ -60,7 +77,8 @@ def node_command(module: str, function: str, ros_args: list[str], finalises: boo
     """The command line of one node process: ``function`` of ``module`` as its main; ``finalises``: the
     node has a file to finish when its cell dies (SIGTERM then, else SIGKILL)."""
     death = int(signal.SIGTERM if finalises else signal.SIGKILL)
-    code = f"{_BOOTSTRAP.format(death=death)}import sys; from {module} import {function} as main; sys.exit(main())"
+    code = f"{_BOOTSTRAP.format(death=death)}import sys; from {module} import {function} as main; " \
+           "from fivebar_control.supervision import wait_if_spare; wait_if_spare(); sys.exit(main())"
     return [sys.executable, "-c", code, "--ros-args", *ros_args]
 
 
@@ -78,7 +96,8 @@ class ProcessSupervisor:
     """Starts, watches, restarts and stops the node processes of one cell run."""
 
     def __init__(self, commands: dict[str, list[str]], env: dict[str, str], restartable=(),
-                 max_restarts: int = 3, backoff_s: float = 0.2, log: Callable[[str], None] | None = None):
+                 max_restarts: int = 3, backoff_s: float = 0.2, warm_spares: bool = False,
+                 log: Callable[[str], None] | None = None):
         self.commands = commands
         # the children know their cell (realtime.cell_gone); spawned from the thread that supervises
         # (PR_SET_PDEATHSIG fires when the spawning thread ends)
@@ -86,6 +105,7 @@ class ProcessSupervisor:
         self.restartable = frozenset(restartable)
         self.max_restarts = max_restarts
         self.backoff_s = backoff_s
+        self.warm_spares = warm_spares
         self.log = log or (lambda text: print(f"[fivebar cell] {text}", file=sys.stderr))
         self.procs: dict[str, subprocess.Popen] = {}
         self.restarts = {name: 0 for name in commands}
@@ -94,13 +114,19 @@ class ProcessSupervisor:
         self._t0 = time.monotonic()
         self.shm_segments_removed = 0
         self.participant_ids: dict[str, int] = {}   # restarted node -> the fresh participant ID it got
+        self._handed_out: dict[int, str] = {}       # every fresh participant ID given, and to whom
         self._profiles: Path | None = None          # their Fast DDS profiles (a temporary directory)
+        self._spares: dict[str, tuple[subprocess.Popen, int]] = {}   # node -> (waiting spare, its ID)
 
     def start(self) -> None:
         self._t0 = time.monotonic()
         self._remove_zombie_shm()                   # what killed participants of earlier runs left
         for name in self.commands:
             self._spawn(name)
+        if self.warm_spares:
+            for name in self.commands:
+                if name in self.restartable:
+                    self._spawn_spare(name)
 
     def _remove_zombie_shm(self) -> None:
         """Fast DDS shared-memory segments of participants that are gone (a SIGKILLed node leaves its
@@ -110,20 +136,45 @@ class ProcessSupervisor:
         if result.segments_removed:
             self.log(str(result))
 
-    def _spawn(self, name: str, restart: bool = False) -> None:
-        env = self.env
-        if restart:
-            # a participant ID that no participant of this run had: with the dead node's ID (Fast DDS's
-            # choice) surviving writers kept writing into the dead shared-memory port
-            if self._profiles is None:
-                self._profiles = Path(tempfile.mkdtemp(prefix="fivebar-dds-"))
-            participant_id = fresh_participant_id(int(env.get("ROS_DOMAIN_ID") or 0),
-                                                  set(self.participant_ids.values()))
-            self.participant_ids[name] = participant_id
-            profile = profile_with_participant_id(env.get(PROFILE_VARIABLES[0]), participant_id,
-                                                  self._profiles / f"{name}-{self.restarts[name]}.xml")
-            env = {**env, **{v: str(profile) for v in PROFILE_VARIABLES}}
-        self.procs[name] = subprocess.Popen(self.commands[name], env=env)
+    def _spawn(self, name: str) -> None:
+        self.procs[name] = subprocess.Popen(self.commands[name], env=self.env)
+
+    def _fresh_environment(self, name: str) -> tuple[dict[str, str], int]:
+        """The environment of a restart of ``name``: a Fast DDS participant ID that no participant of this
+        run had (with the dead node's ID, Fast DDS's choice, the surviving writers kept writing into the
+        dead shared-memory port), in a copy of the run's profile. Returns (environment, ID)."""
+        if self._profiles is None:
+            self._profiles = Path(tempfile.mkdtemp(prefix="fivebar-dds-"))
+        participant_id = fresh_participant_id(int(self.env.get("ROS_DOMAIN_ID") or 0), set(self._handed_out))
+        self._handed_out[participant_id] = name
+        profile = profile_with_participant_id(self.env.get(PROFILE_VARIABLES[0]), participant_id,
+                                              self._profiles / f"{name}-{participant_id}.xml")
+        return {**self.env, **{v: str(profile) for v in PROFILE_VARIABLES}}, participant_id
+
+    def _spawn_spare(self, name: str) -> None:
+        env, participant_id = self._fresh_environment(name)
+        proc = subprocess.Popen(self.commands[name], env={**env, SPARE_VARIABLE: "1"}, stdin=subprocess.PIPE)
+        self._spares[name] = (proc, participant_id)
+
+    def _restart(self, name: str) -> None:
+        """Activate ``name``'s warm spare, or start a new process; then a new spare while restarts remain."""
+        spare, participant_id = self._spares.pop(name, (None, None))
+        activated = False
+        if spare is not None and spare.poll() is None:
+            try:
+                spare.stdin.write(ACTIVATE)
+                spare.stdin.close()
+                activated = True
+            except OSError:                  # it died just now
+                pass
+        if activated:
+            self.procs[name] = spare
+        else:
+            env, participant_id = self._fresh_environment(name)
+            self.procs[name] = subprocess.Popen(self.commands[name], env=env)
+        self.participant_ids[name] = participant_id
+        if self.warm_spares and self.restarts[name] < self.max_restarts:
+            self._spawn_spare(name)
 
     def poll(self) -> None:
         """Handle exits and due restarts; raises NodeFailure for a death the run cannot survive."""
@@ -149,7 +200,7 @@ class ProcessSupervisor:
                 self.restarts[name] += 1
                 exit_ = next(e for e in reversed(self.exits) if e.node == name)
                 exit_.restarted_after_s = now - self._t0 - exit_.time_s
-                self._spawn(name, restart=True)
+                self._restart(name)
 
     def poller(self, period_s: float, *checks: Callable[[], None]) -> Callable[[], None]:
         """A check to call as often as wanted (a spin loop's every turn): :meth:`poll`, then each of
@@ -170,8 +221,20 @@ class ProcessSupervisor:
 
     def stop(self, order: tuple[str, ...] = (), grace_s: float = 3.0, resend_s: float = 0.2) -> None:
         """SIGINT, repeated until they exit, to the nodes of ``order`` one after the other, then to all
-        others together; a process still there ``grace_s`` after its first SIGINT is killed."""
+        others together; a process still there ``grace_s`` after its first SIGINT is killed. Warm spares
+        first: their stdin closed, they exit (they hold no DDS participant yet; killed after 2 s)."""
         self._due.clear()
+        spares = [proc for proc, _ in self._spares.values()]
+        self._spares.clear()
+        for proc in spares:
+            with contextlib.suppress(OSError):
+                proc.stdin.close()
+        for proc in spares:
+            try:
+                proc.wait(timeout=2.0)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
         groups = [[n] for n in order if n in self.procs] + [[n for n in self.procs if n not in order]]
         for group in groups:
             deadline = time.monotonic() + grace_s
