@@ -345,7 +345,7 @@ def run_processes(scenario: Scenario, params: dict[str, dict], timeout_s: float 
     from fivebar_msgs_py import qos
 
     # real time: a restart activates a spare that has done its imports; one importing then, at normal
-    # priority beside the cell's SCHED_FIFO processes on both cores, answered only after 14 s (measured)
+    # priority beside the cell's SCHED_FIFO processes on both cores, was silent for 9.5-15 s (3.7 s)
     with node_processes(scenario, params, list(cell_nodes(scenario)), restartable=RESTARTABLE,
                         warm_spares=params["plant"]["mode"] == "realtime") as procs:
         context = Context()

@@ -7,9 +7,10 @@ Fast DDS hands out again, a node restarted after a SIGKILL was often matched but
 meanwhile the plant goes on and its watchdog brings the torque to zero. With ``warm_spares`` each
 restartable node has a spare process that has done its imports (~1 s of CPU) and waits
 (:func:`wait_if_spare`): a restart activates it. Measured: in a real-time cell across processes (both
-cores at SCHED_FIFO) a restarted CTC importing at normal priority answered only after 14 s. A node that may not be restarted (the plant: a new one would
-restart the physics; the recorder: a new one would refuse the existing bag) or that has used up its
-restarts ends the run with :class:`NodeFailure`.
+cores at SCHED_FIFO) a restarted CTC importing at normal priority was silent for 9.5-15 s, activated
+from a spare for 3.7 s. A node that may not be restarted (the plant: a new one would restart the
+physics; the recorder: a new one would refuse the existing bag) or that has used up its restarts ends
+the run with :class:`NodeFailure`.
 
 Signals: every child starts with SIGINT and SIGTERM ignored, so a signal that arrives while it is still
 importing cannot end it with a traceback; ``run_nodes`` then installs its own handlers (a stop flag).

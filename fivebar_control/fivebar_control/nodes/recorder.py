@@ -37,8 +37,9 @@ stamps, writes, compresses and flushes (zstd releases the GIL), or with ``writer
 queue in batches to a writer process that does it (~1 us a message here instead of ~8 us under the
 process's GIL), so recording never delays a control callback of the same process. The queue is handed
 on every DRAIN_PERIOD_S in batches of at most DRAIN_BATCH messages: pickling a batch holds the GIL
-(~0.2 us a message), 2,500 messages at once ~0.9 ms, a missed deadline of a real-time cell. :meth:`Recorder.close` (on destruction, after SIGINT/SIGTERM through
-``run_nodes``) drains the queue - every message received so far - and finishes the bag.
+(~0.2 us a message), 2,500 messages at once ~0.9 ms, a missed deadline of a real-time cell.
+:meth:`Recorder.close` (on destruction, after SIGINT/SIGTERM through ``run_nodes``) drains the queue -
+every message received so far - and finishes the bag.
 """
 from __future__ import annotations
 
