@@ -162,9 +162,11 @@ class Recorder(Node):
         self._queue: collections.deque = collections.deque()
         self._wake = threading.Event()
         self._closing = False
-        self._subs = []
+        self._subs, self._types = [], []
+        self._publisher_info: dict[str, tuple[list, str]] = {}    # resolved topic -> (QoS profiles, type hash)
         for rel in values["topics"]:
             type_name = layout.ALL_MESSAGE_TYPES[rel]
+            self._types.append(type_name)
             profile = qos.RECORDER_LATCHED if rel == layout.PLANNED_PATH else qos.RECORDER
             state: dict = {}
             # over the bus: the samples of this process's nodes, in publish order, none dropped
@@ -184,13 +186,20 @@ class Recorder(Node):
         """Publishers matched per recorded topic (the DDS match, not the graph's list), on `diagnostics`:
         the plant starts once the recorder has matched every topic it must record; less often once the
         plant has started."""
-        if self.message_counts.get(layout.JOINT_STATES) and \
-                self._match_timer.timer_period_ns < MATCH_REPORT_RUNNING_PERIOD_S * 1e9:
+        started = bool(self.message_counts.get(layout.JOINT_STATES))
+        if started and self._match_timer.timer_period_ns < MATCH_REPORT_RUNNING_PERIOD_S * 1e9:
             self.destroy_timer(self._match_timer)   # (a cancelled timer of the EventsExecutor kept firing)
             self._match_timer = self.create_timer(MATCH_REPORT_RUNNING_PERIOD_S, self._report_matches)
+        matched = self.matched_publishers()
+        if not started:
+            # the graph's view of each matched topic's publishers now, for its channel at its first message:
+            # those queries (1-2 ms a topic) at the first sample held the first periods of a one-process cell
+            for (rel, n), sub, type_name in zip(matched.items(), self._subs, self._types):
+                if n and sub.topic_name not in self._publisher_info:
+                    self._publisher_info[sub.topic_name] = self._graph_info(sub.topic_name, type_name)
         status = DiagnosticStatus(name=MATCH_STATUS, hardware_id="fivebar", level=DiagnosticStatus.OK,
                                   message="matched publishers per topic")
-        status.values = [KeyValue(key=rel, value=str(n)) for rel, n in self.matched_publishers().items()]
+        status.values = [KeyValue(key=rel, value=str(n)) for rel, n in matched.items()]
         self._pub_matches.publish(DiagnosticArray(status=[status]))
 
     def matched_publishers(self) -> dict[str, int]:
@@ -217,7 +226,8 @@ class Recorder(Node):
 
         return on_message
 
-    def _register(self, topic: str, type_name: str) -> str:
+    def _graph_info(self, topic: str, type_name: str) -> tuple[list, str]:
+        """The QoS profiles and the type hash that ``topic``'s publishers offer, from the graph."""
         profiles, hashes = [], []
         try:
             for info in self.get_publishers_info_by_topic(topic):
@@ -227,7 +237,13 @@ class Recorder(Node):
                     hashes.append(h)
         except Exception as exc:  # noqa: BLE001 - the graph query is best effort
             self.get_logger().warning(f"{topic}: no publisher info ({exc})")
-        self._queue.append((topic, type_name, profiles, hashes[0] if hashes else type_hash(type_name), None))
+        return profiles, hashes[0] if hashes else type_hash(type_name)
+
+    def _register(self, topic: str, type_name: str) -> str:
+        """The channel of ``topic`` (at its first message), with its publishers' QoS and type hash: as the
+        match reports before the start saw them, else from the graph now."""
+        profiles, hash_ = self._publisher_info.pop(topic, None) or self._graph_info(topic, type_name)
+        self._queue.append((topic, type_name, profiles, hash_, None))
         return topic
 
     # ---- the writer thread -------------------------------------------------------------------------
