@@ -28,7 +28,8 @@ names ('/joint_states', '/cell1/joint_states', '/clock').
 Log time = receive time (time.time_ns()), or in sim mode the message's own stamp (else the latest
 stamp seen); publish time = the message's own stamp (header stamp, the Clock value, the array's
 stamp_ns / state_stamp_ns field), else the log time. A topic's channel is created at its first
-message, with the publishers' offered QoS and type hash from the graph.
+message, with the publishers' offered QoS and type hash from the graph (read with the match reports
+before the plant's start, so that no graph query lands on the first periods; else at that message).
 
 In a one-process cell the topics of the intra-process bus (fivebar_msgs_py.intra_process) come
 from the bus, every sample in publish order; the rest, and everything across processes, over DDS.
