@@ -10,11 +10,15 @@ from fivebar_msgs_py.intra_process import IntraProcessBus
 
 
 class FakePublisher:
-    def __init__(self, log, name):
-        self.log, self.name = log, name
+    def __init__(self, log, name, subscribers=1):
+        self.log, self.name, self.subscribers, self.counted = log, name, subscribers, 0
 
     def publish(self, data):
         self.log.append(("dds", self.name, data))
+
+    def get_subscription_count(self):
+        self.counted += 1
+        return self.subscribers
 
 
 def test_samples_reach_every_subscriber_in_publish_order_and_never_inside_publish():
@@ -50,6 +54,31 @@ def test_dds_copies_leave_after_the_in_process_chain_in_publish_order():
     bus.publish("/state", b"0", dds["state"])
     bus.deliver()
     assert log == [("plant", b"u0"), ("dds", "state", b"0"), ("dds", "command", b"u0")]
+
+
+def test_dds_copies_go_only_to_topics_with_dds_subscribers_as_last_counted():
+    """No DDS subscriber: no DDS write (the count read at most every dds_match_check_period_ns); a
+    subscriber that comes gets the samples from the next read on, one that leaves none after it."""
+    bus, log = IntraProcessBus(dds_match_check_period_ns=50_000_000), []
+    pub = FakePublisher(log, "state", subscribers=0)
+    for k in range(3):
+        bus.publish("/state", b"%d" % k, pub)
+        bus.deliver()
+    assert log == [] and pub.counted == 1                 # read once, not per sample
+    pub.subscribers = 1
+    bus.publish("/state", b"3", pub)
+    bus.deliver()
+    assert log == []                                      # the last read said none
+    time.sleep(0.06)
+    for k in (4, 5):
+        bus.publish("/state", b"%d" % k, pub)
+        bus.deliver()
+    assert log == [("dds", "state", b"4"), ("dds", "state", b"5")] and pub.counted == 2
+    pub.subscribers = 0
+    time.sleep(0.06)
+    bus.publish("/state", b"6", pub)
+    bus.deliver()
+    assert log[-1] == ("dds", "state", b"5")
 
 
 def test_a_chain_that_never_ends_gives_the_executor_a_turn():

@@ -8,9 +8,12 @@ process. Measured here (real-time paper run, recorder in its own process): 46-10
 
 How: an :class:`IntraProcessBus` attached to a context (:func:`attach`) carries the topics of
 :data:`INTRA_PROCESS_TOPICS` between the nodes of that context. A node's :class:`Output` still
-publishes every sample on DDS (the recorder, the drawing, ``ros2 topic echo`` and Foxglove outside the
-process see every topic as before) and queues it for the in-process subscribers, which take those
-topics from the bus only (no DDS subscription of theirs, so no sample is received twice). The queue is
+publishes every sample on DDS while the topic has DDS subscribers (the drawing, ``ros2 topic echo`` and
+Foxglove outside the process see every topic as before; the count is read again every
+DDS_MATCH_CHECK_PERIOD_NS, so a new subscriber gets the samples from at most that long after it
+matched, and a topic nobody outside reads costs no DDS write: measured, ~3-6 us a sample) and queues
+it for the in-process subscribers, which take those topics from the bus only (no DDS subscription of
+theirs, so no sample is received twice). The queue is
 delivered by the spin loop between executor callbacks (:func:`fivebar_msgs_py.node_tools.spin_until`),
 never inside ``publish``: no callback re-enters the node that published, as with DDS.
 
@@ -26,6 +29,7 @@ node, ``ros2 run``, the node tests) nothing changes.
 from __future__ import annotations
 
 import collections
+import time
 from typing import Callable
 
 from . import layout
@@ -41,6 +45,9 @@ INTRA_PROCESS_TOPICS = frozenset((
 #: Most deliveries in one turn of the spin loop before the executor gets its turn (timers, services,
 #: DDS samples): a lock-step cell's chain never ends, and 64 deliveries are about five periods.
 DELIVERIES_PER_TURN = 64
+#: How often the bus reads a DDS publisher's subscriber count again [ns]: between two reads a topic's DDS
+#: copies are sent, or not, as the last read said.
+DDS_MATCH_CHECK_PERIOD_NS = 100_000_000
 
 _BUSES: dict[int, "IntraProcessBus"] = {}
 
@@ -58,9 +65,12 @@ class BusSubscription:
 class IntraProcessBus:
     """Serialized samples from the publishers of one process to its subscribers, in publish order."""
 
-    def __init__(self, topics=INTRA_PROCESS_TOPICS, deliveries_per_turn: int = DELIVERIES_PER_TURN):
+    def __init__(self, topics=INTRA_PROCESS_TOPICS, deliveries_per_turn: int = DELIVERIES_PER_TURN,
+                 dds_match_check_period_ns: int = DDS_MATCH_CHECK_PERIOD_NS):
         self.topics = frozenset(topics)
         self.deliveries_per_turn = deliveries_per_turn
+        self.dds_match_check_period_ns = dds_match_check_period_ns
+        self._dds_matched: dict = {}           # DDS publisher -> (has subscribers, read at [ns])
         self._subscriptions: dict[str, list[BusSubscription]] = collections.defaultdict(list)
         self._publishers: dict[str, list[str]] = collections.defaultdict(list)
         self._pending: collections.deque = collections.deque()
@@ -108,7 +118,8 @@ class IntraProcessBus:
 
     def deliver(self) -> int:
         """Run the queued callbacks, and those their publishes queue, up to ``deliveries_per_turn``;
-        then publish the queued samples on DDS, in publish order. Returns how many callbacks ran.
+        then publish the queued samples on DDS, in publish order, those of the publishers that have DDS
+        subscribers (:meth:`dds_wanted`). Returns how many callbacks ran.
 
         The DDS copies leave after the in-process chain has run (a real-time period's answer is in
         before them): publishing to the recorder's process costs 6-60 us a sample here, about 200 us of
@@ -120,10 +131,21 @@ class IntraProcessBus:
             callback(data)
             n += 1
         outbox = self._outbox
-        while outbox:
-            publisher, data = outbox.popleft()
-            publisher.publish(data)
+        if outbox:
+            now_ns = time.monotonic_ns()
+            while outbox:
+                publisher, data = outbox.popleft()
+                if self.dds_wanted(publisher, now_ns):
+                    publisher.publish(data)
         return n
+
+    def dds_wanted(self, publisher, now_ns: int) -> bool:
+        """Whether ``publisher`` has DDS subscribers, as its count said when last read (at most
+        dds_match_check_period_ns before ``now_ns``)."""
+        entry = self._dds_matched.get(publisher)
+        if entry is None or now_ns - entry[1] >= self.dds_match_check_period_ns:
+            entry = self._dds_matched[publisher] = (publisher.get_subscription_count() > 0, now_ns)
+        return entry[0]
 
 
 def attach(context, bus: IntraProcessBus | None = None) -> IntraProcessBus:
