@@ -102,11 +102,10 @@ def zero_torque_runs(applied: np.ndarray) -> list[tuple[int, int]]:
 # Known and open (issue 9): after a SIGKILL, a CTC restarted with the dead one's Fast DDS participant ID
 # (Fast DDS's choice) was matched but often received nothing (its shared-memory port number was the dead
 # one's; bench/dds_kill_restart.py: 5 of 8 received, 8 of 8 with a fresh ID, which the supervisor now
-# gives every restart). A restarted process importing at normal priority beside this CPU-bound layout
-# (both cores at SCHED_FIFO) answered only after 9.5-15 s: a restart now activates a warm spare (3.7 s).
-# What still fails in some runs (2 of 7): the whole graph silent for seconds, the plant blocked inside
-# Fast DDS (it did not stop on SIGINT), the run timed out. The stalled supervisor (SIGSTOP, no death)
-# recovers.
+# gives every restart), and a restart activates a warm spare that has done its imports. In this CPU-bound
+# layout (both cores at SCHED_FIFO) the CTC still answered 6-24 s after the kill, and some runs fail: the
+# whole graph silent for seconds, the plant blocked inside Fast DDS (it did not stop on SIGINT), a timeout
+# (2 of 7 runs; 5 of 5 passed later). The stalled supervisor (SIGSTOP, no death) recovers.
 KILLED_CTC_RECOVERY = pytest.mark.xfail(reason="killed CTC across processes in real time: CPU-bound layout, "
                                         "Fast DDS stalls in some runs (open, issue 9)", strict=False)
 

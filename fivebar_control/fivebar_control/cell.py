@@ -344,8 +344,8 @@ def run_processes(scenario: Scenario, params: dict[str, dict], timeout_s: float 
     from diagnostic_msgs.msg import DiagnosticArray
     from fivebar_msgs_py import qos
 
-    # real time: a restart activates a spare that has done its imports; one importing then, at normal
-    # priority beside the cell's SCHED_FIFO processes on both cores, was silent for 9.5-15 s (3.7 s)
+    # real time: a restart activates a spare that has done its imports (a process importing at normal
+    # priority beside the cell's SCHED_FIFO processes on both cores gets little CPU)
     with node_processes(scenario, params, list(cell_nodes(scenario)), restartable=RESTARTABLE,
                         warm_spares=params["plant"]["mode"] == "realtime") as procs:
         context = Context()

@@ -6,9 +6,9 @@ that no participant of the run had (fivebar_msgs_py.dds.participant: with the de
 Fast DDS hands out again, a node restarted after a SIGKILL was often matched but received nothing);
 meanwhile the plant goes on and its watchdog brings the torque to zero. With ``warm_spares`` each
 restartable node has a spare process that has done its imports (~1 s of CPU) and waits
-(:func:`wait_if_spare`): a restart activates it. Measured: in a real-time cell across processes (both
-cores at SCHED_FIFO) a restarted CTC importing at normal priority was silent for 9.5-15 s, activated
-from a spare for 3.7 s. A node that may not be restarted (the plant: a new one would restart the
+(:func:`wait_if_spare`): a restart activates it, and its imports (~1 s of CPU, which a real-time cell
+across processes, both cores at SCHED_FIFO, leaves a process at normal priority little of) are off the
+restart's path (docs/realtime.md: the recovery there still took 6-24 s, with or without). A node that may not be restarted (the plant: a new one would restart the
 physics; the recorder: a new one would refuse the existing bag) or that has used up its restarts ends
 the run with :class:`NodeFailure`.
 
