@@ -115,7 +115,7 @@ class ProcessSupervisor:
         self._t0 = time.monotonic()
         self.shm_segments_removed = 0
         self.participant_ids: dict[str, int] = {}   # restarted node -> the fresh participant ID it got
-        self._handed_out: dict[int, str] = {}       # every fresh participant ID given, and to whom
+        self._handed_out: set[int] = set()          # every fresh participant ID given
         self._profiles: Path | None = None          # their Fast DDS profiles (a temporary directory)
         self._spares: dict[str, tuple[subprocess.Popen, int]] = {}   # node -> (waiting spare, its ID)
 
@@ -146,8 +146,8 @@ class ProcessSupervisor:
         dead shared-memory port), in a copy of the run's profile. Returns (environment, ID)."""
         if self._profiles is None:
             self._profiles = Path(tempfile.mkdtemp(prefix="fivebar-dds-"))
-        participant_id = fresh_participant_id(int(self.env.get("ROS_DOMAIN_ID") or 0), set(self._handed_out))
-        self._handed_out[participant_id] = name
+        participant_id = fresh_participant_id(int(self.env.get("ROS_DOMAIN_ID") or 0), self._handed_out)
+        self._handed_out.add(participant_id)
         profile = profile_with_participant_id(self.env.get(PROFILE_VARIABLES[0]), participant_id,
                                               self._profiles / f"{name}-{participant_id}.xml")
         return {**self.env, **{v: str(profile) for v in PROFILE_VARIABLES}}, participant_id

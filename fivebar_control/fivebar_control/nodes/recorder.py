@@ -163,11 +163,10 @@ class Recorder(Node):
         self._queue: collections.deque = collections.deque()
         self._wake = threading.Event()
         self._closing = False
-        self._subs, self._types = [], []
+        self._subs = []
         self._publisher_info: dict[str, tuple[list, str]] = {}    # resolved topic -> (QoS profiles, type hash)
         for rel in values["topics"]:
             type_name = layout.ALL_MESSAGE_TYPES[rel]
-            self._types.append(type_name)
             profile = qos.RECORDER_LATCHED if rel == layout.PLANNED_PATH else qos.RECORDER
             state: dict = {}
             # over the bus: the samples of this process's nodes, in publish order, none dropped
@@ -195,9 +194,10 @@ class Recorder(Node):
         if not started:
             # the graph's view of each matched topic's publishers now, for its channel at its first message:
             # those queries (1-2 ms a topic) at the first sample held the first periods of a one-process cell
-            for (rel, n), sub, type_name in zip(matched.items(), self._subs, self._types):
+            for (rel, n), sub in zip(matched.items(), self._subs):
                 if n and sub.topic_name not in self._publisher_info:
-                    self._publisher_info[sub.topic_name] = self._graph_info(sub.topic_name, type_name)
+                    self._publisher_info[sub.topic_name] = self._graph_info(sub.topic_name,
+                                                                            layout.ALL_MESSAGE_TYPES[rel])
         status = DiagnosticStatus(name=MATCH_STATUS, hardware_id="fivebar", level=DiagnosticStatus.OK,
                                   message="matched publishers per topic")
         status.values = [KeyValue(key=rel, value=str(n)) for rel, n in matched.items()]
