@@ -116,3 +116,33 @@ def test_cell_gone_only_when_the_cell_that_started_the_node_is_no_longer_its_par
     assert not cell_gone()                          # its cell is its parent
     monkeypatch.setenv(CELL_PID_VARIABLE, str(os.getppid() + 1))
     assert cell_gone()                              # re-parented: the cell died
+
+
+def test_dds_threads_inherit_fifo_except_the_busy_waiting_flow_controller_sender():
+    """The cell's profile (fivebar_msgs_py/dds/loopback.xml, set for every test) leaves Fast DDS's receive
+    and event threads at the node's SCHED_FIFO priority and runs the flow controllers' sender thread
+    (dds.asyn.*, which busy-waits) at SCHED_OTHER."""
+    if not can_use_fifo():
+        pytest.skip("SCHED_FIFO not permitted here")
+    out = in_child("""
+        import json, os
+        from fivebar_msgs_py import realtime
+        realtime.apply_scheduling(realtime.SchedulingRequest(5), "test")
+        import rclpy
+        from std_msgs.msg import Float64MultiArray
+        from fivebar_msgs_py import qos
+        rclpy.init()
+        node = rclpy.create_node("scheduling_probe")
+        node.create_publisher(Float64MultiArray, "scheduling_probe", qos.STREAM_PUBLISHER)
+        threads = {}
+        for tid in os.listdir("/proc/self/task"):
+            name = open(f"/proc/self/task/{tid}/comm").read().strip()
+            if name.startswith("dds."):
+                threads[name] = [os.sched_getscheduler(int(tid)), os.sched_getparam(int(tid)).sched_priority]
+        node.destroy_node(); rclpy.shutdown()
+        print(json.dumps({"threads": threads, "fifo": os.SCHED_FIFO, "other": os.SCHED_OTHER}))""")
+    sender = {n: p for n, p in out["threads"].items() if n.startswith("dds.asyn")}
+    others = {n: p for n, p in out["threads"].items() if not n.startswith("dds.asyn")}
+    assert sender and all(p == [out["other"], 0] for p in sender.values()), out["threads"]
+    assert others and all(p == [out["fifo"], 5] for p in others.values()), out["threads"]
+    assert "Problem to set" not in out["stderr"]

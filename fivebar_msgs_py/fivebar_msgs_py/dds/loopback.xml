@@ -3,7 +3,13 @@
      Transports: shared memory, and UDPv4 bound to the loopback interface only (interfaceWhiteList);
      the built-in transports (UDPv4 on every interface) are off. Used through
      FASTRTPS_DEFAULT_PROFILES_FILE / FASTDDS_DEFAULT_PROFILES_FILE by the Makefile, the tests, the cell
-     (fivebar_control.cell.ros_environment) and docker/compose.yaml. -->
+     (fivebar_control.cell.ros_environment) and docker/compose.yaml.
+     The sender thread of the built-in flow controllers (dds.asyn.*: asynchronous publication, re-sends,
+     samples a synchronous write could not deliver) runs SCHED_OTHER, whatever the node's scheduling: it
+     busy-waits (it retries a writer's try_lock and an undelivered sample at once, and spins while a writer
+     waits to remove a sample), which at the node's SCHED_FIFO priority can hold a core from the very thread
+     it waits for. Seen here: a real-time run across processes hung with the dds.asyn threads of the plant
+     and of the supervisor at 92 % of a CPU each, both cores held at SCHED_FIFO 40 (docs/realtime.md). -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
     <transport_descriptors>
@@ -29,6 +35,10 @@
           <transport_id>fivebar_loopback_udp</transport_id>
         </userTransports>
         <useBuiltinTransports>false</useBuiltinTransports>
+        <builtin_controllers_sender_thread>
+          <scheduling_policy>0</scheduling_policy>   <!-- SCHED_OTHER -->
+          <priority>0</priority>                     <!-- nice 0 -->
+        </builtin_controllers_sender_thread>
       </rtps>
     </participant>
   </profiles>
