@@ -241,3 +241,11 @@ def test_fault_log_names_the_zeroed_sample_and_the_last_answer_applied_before_it
     assert list(s.fault_log) == [(9 + d + n, 9), (first_after_recovery, 24)]
     assert zero == list(range(9 + d + n, 20 + d)) + list(range(first_after_recovery, len(effort)))
     assert s.summary()["watchdog_fault_log"] == f"{9 + d + n}:9 {first_after_recovery}:24"
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 99, 100, 101, 4000, 4301])
+def test_loop_percentiles_are_numpys_linear_percentiles_bit_for_bit(n):
+    from fivebar_sim.loop import percentiles
+    values = np.random.default_rng(n).exponential(1e-4, n)
+    p50, p99 = np.percentile(values, (50, 99))
+    assert percentiles(values) == {"p50": p50, "p99": p99, "max": values.max()}

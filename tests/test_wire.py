@@ -271,3 +271,27 @@ def test_marker_arrays_encode_as_rclpy_serializes_the_typed_message(markers, sta
     typed = serialize_message(MarkerArray(markers=[_typed_marker(m, stamp, frame_id) for m in markers]))
     assert len(data) == len(typed)
     assert deserialize_message(data, MarkerArray) == deserialize_message(typed, MarkerArray)
+
+
+_TEXT = st.text(st.characters(blacklist_categories=("Cs",), blacklist_characters="\x00"), max_size=12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(stamp=st.integers(0, (1 << 31) * 1_000_000_000 - 1),     # Time.sec is an int32
+       statuses=st.lists(st.tuples(st.integers(0, 3), _TEXT, _TEXT, _TEXT, st.lists(st.tuples(_TEXT, _TEXT), max_size=6)),
+                         max_size=3))
+def test_diagnostic_array_is_serialized_as_rclpy_serializes_it(stamp, statuses):
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    msg = DiagnosticArray(status=[DiagnosticStatus(level=bytes((lv,)), name=n, message=m, hardware_id=h,
+                                                   values=[KeyValue(key=k, value=v) for k, v in values])
+                                  for lv, n, m, h, values in statuses])
+    msg.header.stamp = convert.ns_to_time(stamp)
+    data, typed = wire.encode_diagnostic_array(stamp, statuses), serialize_message(msg)
+    # rclpy's bytes equal ours except in the alignment padding, which Fast CDR leaves unwritten
+    assert len(data) == len(typed) and deserialize_message(data, DiagnosticArray) == msg
+
+
+def test_diagnostic_array_takes_the_message_level_constants():
+    from diagnostic_msgs.msg import DiagnosticStatus
+    data = wire.encode_diagnostic_array(0, [(DiagnosticStatus.ERROR, "plant", "m", "fivebar", [("k", "v")])])
+    assert wire.decode_diagnostic_levels(data) == (("plant", DiagnosticStatus.ERROR[0]),)

@@ -89,11 +89,23 @@ class CommandWatchdog:
 
 
 def percentiles(values: np.ndarray) -> dict:
-    """p50, p99 and max of ``values`` (NaN for none)."""
-    if values.size == 0:
+    """p50, p99 and max of ``values`` (NaN for none): np.percentile's default (linear) interpolation,
+    bit for bit, by one partial sort (np.percentile itself took ~0.3 ms for 4000 values here, numpy 2.4:
+    three of them in every plant report, in the real-time period's slack)."""
+    n = values.size
+    if n == 0:
         return dict(NAN_PERCENTILES)
-    p50, p99 = np.percentile(values, (50, 99))
-    return {"p50": float(p50), "p99": float(p99), "max": float(values.max())}
+    ranks = [(q / 100.0) * (n - 1) for q in (50.0, 99.0)]
+    low = [math.floor(r) for r in ranks]
+    part = np.partition(values, sorted({*low, *(min(k + 1, n - 1) for k in low), n - 1}))
+    out = [_lerp(float(part[k]), float(part[min(k + 1, n - 1)]), r - k) for k, r in zip(low, ranks)]
+    return {"p50": out[0], "p99": out[1], "max": float(part[n - 1])}
+
+
+def _lerp(a: float, b: float, t: float) -> float:
+    """numpy's interpolation between neighbours (numpy.lib._function_base_impl._lerp)."""
+    d = b - a
+    return b - d * (1.0 - t) if t >= 0.5 else a + d * t
 
 
 class LoopStatistics:

@@ -21,9 +21,9 @@ from __future__ import annotations
 
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from fivebar_msgs_py import layout, qos, rules, wire
-from fivebar_msgs_py.convert import MessageError, command_fields, ns_to_time
+from fivebar_msgs_py.convert import MessageError, command_fields
 from fivebar_msgs_py.layout import array_stamp
 from fivebar_msgs_py.node_tools import (REALTIME_PARAMETERS, InputGuard, Output, ParameterRefused, ParameterSpec,
                                         PathLogger, declare_parameters, run_nodes, subscriber_names,
@@ -423,23 +423,21 @@ class PlantNode(Node):
             return
         stats = self.statistics()
         w = self.watchdog
-        status = DiagnosticStatus(name=layout.PLANT_STATUS, hardware_id="fivebar")
         if w.fault:
-            status.level, status.message = DiagnosticStatus.ERROR, "watchdog: no valid command, torque zeroed"
+            level, message = DiagnosticStatus.ERROR, "watchdog: no valid command, torque zeroed"
         elif self.foreign_publishers:
-            status.level, status.message = DiagnosticStatus.ERROR, \
+            level, message = DiagnosticStatus.ERROR, \
                 f"foreign publishers on `command`: {self.foreign_publishers}; no command applied"
         elif w.missed_periods:
-            status.level, status.message = DiagnosticStatus.WARN, \
+            level, message = DiagnosticStatus.WARN, \
                 f"no command for the last {w.missed_periods} periods (watchdog at {w.timeout_periods})"
         elif w.rejected:
-            status.level, status.message = DiagnosticStatus.WARN, f"{w.rejected} commands refused"
+            level, message = DiagnosticStatus.WARN, f"{w.rejected} commands refused"
         else:
-            status.level, status.message = DiagnosticStatus.OK, "running" if not self.finished else "finished"
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in stats.items()]
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = ns_to_time(self.sample_stamp_ns)
-        self.pub_diag.publish(msg)
+            level, message = DiagnosticStatus.OK, "running" if not self.finished else "finished"
+        # serialized here (wire): the rclpy message objects cost ~0.8 ms a report, more than a period's slack
+        self.pub_diag.publish(wire.encode_diagnostic_array(self.sample_stamp_ns, [
+            (level, layout.PLANT_STATUS, message, "fivebar", [(k, str(v)) for k, v in stats.items()])]))
 
 
 def main(args=None) -> int:
