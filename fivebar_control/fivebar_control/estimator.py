@@ -358,6 +358,7 @@ class StateEstimator:
         _covariance_predict(self._k, self.X, self.P, self.dt, self._accel_var)
         _update(self._k, self.X, self.P, self._measured, self._variance, self.use_joint_velocity)
         _locus(self._k, self.X, self.P)
+        self.dyn.project(self.X)              # the update's projection (~7 ms to load at a first real-time step)
         self.stamp_s: float | None = None
         self.periods = 0
         self.consistency_failures = 0     # samples whose estimate left the tracked branch's direct kinematics

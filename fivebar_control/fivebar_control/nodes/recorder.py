@@ -52,10 +52,10 @@ import threading
 import time
 
 import yaml
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.node import Node
 
-from fivebar_msgs_py import layout, qos
+from fivebar_msgs_py import layout, qos, wire
 from fivebar_msgs_py.intra_process import BusSubscription
 from fivebar_msgs_py.node_tools import (REALTIME_PARAMETERS, ParameterRefused, ParameterSpec, declare_parameters,
                                         run_nodes, subscribe_serialized, yaml_mapping_problem)
@@ -198,10 +198,9 @@ class Recorder(Node):
                 if n and sub.topic_name not in self._publisher_info:
                     self._publisher_info[sub.topic_name] = self._graph_info(sub.topic_name,
                                                                             layout.ALL_MESSAGE_TYPES[rel])
-        status = DiagnosticStatus(name=MATCH_STATUS, hardware_id="fivebar", level=DiagnosticStatus.OK,
-                                  message="matched publishers per topic")
-        status.values = [KeyValue(key=rel, value=str(n)) for rel, n in matched.items()]
-        self._pub_matches.publish(DiagnosticArray(status=[status]))
+        self._pub_matches.publish(wire.encode_diagnostic_array(0, [
+            (DiagnosticStatus.OK, MATCH_STATUS, "matched publishers per topic", "fivebar",
+             [(rel, str(n)) for rel, n in matched.items()])]))
 
     def matched_publishers(self) -> dict[str, int]:
         """Publishers matched per recorded topic: DDS's match, or the bus's publishers for a topic taken

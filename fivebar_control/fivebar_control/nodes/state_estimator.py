@@ -17,9 +17,8 @@ the working mode at the start pose), control_period_s.
 """
 from __future__ import annotations
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from fivebar_msgs_py import layout, qos, rules, wire
-from fivebar_msgs_py.convert import ns_to_time
 from fivebar_msgs_py.node_tools import InputGuard, Output, ParameterRefused, ParameterSpec, declare_parameters, run_nodes
 from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
@@ -91,20 +90,18 @@ class StateEstimatorNode(Node):
         if not self.context.ok():
             return
         t = self.estimator.tracker
-        status = DiagnosticStatus(name=layout.ESTIMATOR_STATUS, hardware_id="fivebar")
         if t.ambiguous:
-            status.level = DiagnosticStatus.WARN
-            status.message = "stopped inside the Type 2 band: assembly mode ambiguous"
+            level, message = DiagnosticStatus.WARN, "stopped inside the Type 2 band: assembly mode ambiguous"
         else:
-            status.level, status.message = DiagnosticStatus.OK, f"assembly mode {t.mode:+d}"
+            level, message = DiagnosticStatus.OK, f"assembly mode {t.mode:+d}"
         values = {"assembly_mode": t.mode, "ambiguous": t.ambiguous, "crossings": t.crossings,
                   "ambiguous_stops": t.ambiguous_events, "periods": self.estimator.periods,
                   "consistency_failures": self.estimator.consistency_failures, "dropped_samples": self.join.dropped}
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
-        msg = DiagnosticArray(status=[status])
+        stamp = 0
         if self.estimator.estimate is not None and self.origin_ns is not None:
-            msg.header.stamp = ns_to_time(self.origin_ns + int(round(self.estimator.estimate.stamp_s * 1e9)))
-        self.pub_diag.publish(msg)
+            stamp = self.origin_ns + int(round(self.estimator.estimate.stamp_s * 1e9))
+        self.pub_diag.publish(wire.encode_diagnostic_array(stamp, [
+            (level, layout.ESTIMATOR_STATUS, message, "fivebar", [(k, str(v)) for k, v in values.items()])]))
 
 
 def main(args=None) -> int:
