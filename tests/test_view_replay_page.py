@@ -264,9 +264,9 @@ def test_page_in_chromium_follows_the_slider_to_the_bags_position(run, browser, 
     with open(tmp_path / "view.png", "wb") as f:        # for a look when the test fails
         f.write(base64.b64decode(browser.send("Page.captureScreenshot", format="png")["data"]))
     # play advances the time at the chosen speed, pause stops it
+    t_wall = time.monotonic()           # before the click: the page's clock starts inside the call
     browser.js("window.fivebarView.seek(0); document.getElementById('speed').value = '0.25';"
                " document.getElementById('play').click();")
-    t_wall = time.monotonic()
     browser.wait("parseFloat(document.getElementById('mechanism').dataset.timeS) > 0.02")
     browser.js("document.getElementById('play').click()")
     elapsed = time.monotonic() - t_wall
