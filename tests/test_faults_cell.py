@@ -85,6 +85,14 @@ def stamps(bag, topic) -> np.ndarray:
     return np.array(sorted(out))
 
 
+def sample_index(samples: np.ndarray) -> np.ndarray:
+    """The plant's sample index of each stamp: periods on the 1 ms grid from the first sample. Rounded, not
+    floored: a wall-clock stamp (~1.8e18 ns) keeps 256 ns through a float64 field (layout.array_stamp), so
+    a quarter of the samples sat just below their grid point and floored to the index before (the first
+    zero-torque sample then read one period before the fault log's, a failed run of 2026-12-23)."""
+    return np.round((samples - samples[0]) / 1_000_000).astype(np.int64)
+
+
 def fault_log(text: str) -> list[tuple[int, int]]:
     """The plant's ``watchdog_fault_log`` ("zero:answered" sample indices per fault) as pairs."""
     return [tuple(int(v) for v in entry.split(":")) for entry in str(text).split()]
@@ -136,7 +144,7 @@ def test_faults_realtime_watchdog_zeroes_the_torque_and_the_cell_recovers(tmp_pa
     # applied to until then, zero from the first recorded sample at or after it (a real-time catch-up
     # integrates several periods and publishes only the last sample)
     d = 2
-    index = (samples - samples[0]) // 1_000_000
+    index = sample_index(samples)
     log = fault_log(run.summary["loop"]["watchdog_fault_log"])      # the latest faults of the run
     checked = 0
     for a, _ in runs:
@@ -194,7 +202,7 @@ def test_faults_realtime_one_process_stalled_whole_cell_zeroes_the_torque_and_re
     assert loop["watchdog_faults"] >= 1 and loop["watchdog_recoveries"] >= 1, loop
     record, _ = read_run(run.bag_path)
     samples = stamps(run.bag_path, layout.JOINT_STATES)
-    index = (samples - samples[0]) // 1_000_000
+    index = sample_index(samples)
     # the stall in the record: the plant's catch-up, the largest jump of the sample index (~200 periods;
     # the stamps are on the robot's grid, which starts at the first answer, not on the wall clock)
     jump = int(np.argmax(np.diff(index)))
