@@ -115,7 +115,8 @@ def zero_torque_runs(applied: np.ndarray) -> list[tuple[int, int]]:
 # whole graph silent for seconds, the plant blocked inside Fast DDS (it did not stop on SIGINT), a timeout
 # (1 of 9 runs with fresh IDs and spares). With Fast DDS's sender thread at SCHED_OTHER as well (the cell's
 # profile), 15 of 17 runs passed; in the failed run examined, the restarted CTC never answered (zero torque
-# from the fault to the run's end). The stalled supervisor (SIGSTOP, no death) recovers.
+# from the fault to the run's end; the fault-log check failed first, on the floored sample index since
+# rounded: sample_index). The stalled supervisor (SIGSTOP, no death) recovers.
 KILLED_CTC_RECOVERY = pytest.mark.xfail(reason="killed CTC across processes in real time: CPU-bound layout, "
                                         "Fast DDS stalls in some runs (open, issue 9)", strict=False)
 
