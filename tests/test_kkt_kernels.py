@@ -92,25 +92,24 @@ def test_cache_follows_edits_of_the_formulas_it_compiles_and_falls_back_to_tmpdi
     assert after["state"] == run_driven_plant(True, env)["state"]
 
 
+def kernel_signatures_around(kernel: str, build: str) -> list[int]:
+    """Compiled signatures of kkt_kernels.<kernel> before and after ``build`` (a statement), in a fresh
+    interpreter (no kernel loaded yet)."""
+    code = ("import json; from fivebar_sim import kkt_kernels; from fivebar_sim.parameters import load_parameters\n"
+            "from fivebar_sim.plant import FiveBarPlant; from fivebar_control.estimator import StateEstimator\n"
+            f"before = len(kkt_kernels.{kernel}.signatures)\n{build}\n"
+            f"print(json.dumps([before, len(kkt_kernels.{kernel}.signatures)]))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    return json.loads(out.stdout)
+
+
 def test_a_new_plant_has_its_period_kernel_ready_before_its_first_step():
     """FiveBarPlant loads (or compiles) the compiled period when it is built: with a cold cache the
     compile took ~0.9 s, which in a real-time run landed in a period (867 periods missed at once)."""
-    code = ("import json; from fivebar_sim import kkt_kernels; from fivebar_sim.parameters import load_parameters\n"
-            "from fivebar_sim.plant import FiveBarPlant\n"
-            "before = len(kkt_kernels.period.signatures)\n"
-            "FiveBarPlant(load_parameters(), (0.0, 0.15), backend='kkt')\n"
-            "print(json.dumps([before, len(kkt_kernels.period.signatures)]))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
-    assert json.loads(out.stdout) == [0, 1]
+    assert kernel_signatures_around("period", "FiveBarPlant(load_parameters(), (0.0, 0.15), backend='kkt')") == [0, 1]
 
 
 def test_a_new_state_estimator_has_the_projection_of_its_update_loaded():
     """StateEstimator loads its compiled kernels when it is built: the projection of its update, loaded at
     the first step, took ~7 ms of the first real-time period with the estimator (measured)."""
-    code = ("import json; from fivebar_sim import kkt_kernels; from fivebar_sim.parameters import load_parameters\n"
-            "from fivebar_control.estimator import StateEstimator\n"
-            "before = len(kkt_kernels.project.signatures)\n"
-            "StateEstimator(load_parameters(), (0.0, 0.15))\n"
-            "print(json.dumps([before, len(kkt_kernels.project.signatures)]))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
-    assert json.loads(out.stdout) == [0, 1]
+    assert kernel_signatures_around("project", "StateEstimator(load_parameters(), (0.0, 0.15))") == [0, 1]
