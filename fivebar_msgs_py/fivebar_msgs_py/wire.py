@@ -30,6 +30,7 @@ from .layout import (ACTUATED_JOINT_NAMES, COMMAND_FIELDS, DESIRED_FIELDS, JOINT
 
 _LE = b"\x00\x01\x00\x00"          # CDR_LE encapsulation
 _U32 = struct.Struct("<I")
+_STAMP = struct.Struct("<iI")      # builtin_interfaces/Time, Duration
 
 
 # ---- reading ------------------------------------------------------------------------------------
@@ -269,9 +270,6 @@ def decode_diagnostic_levels(data: bytes) -> tuple[tuple[str, int], ...]:
     return tuple(out)
 
 
-_STAMP = struct.Struct("<iI")
-
-
 def encode_diagnostic_array(stamp_ns: int, statuses) -> bytes:
     """Serialized diagnostic_msgs/DiagnosticArray (header frame_id ''), as rclpy serializes it:
     ``statuses`` of (level, name, message, hardware_id, values), ``level`` an int or a DiagnosticStatus
@@ -448,7 +446,6 @@ def pack_colours(rgbas) -> bytes:
     return struct.pack(f"<{len(flat)}f", *flat)
 
 
-_STAMP = struct.Struct("<iI")                       # builtin_interfaces/Time, Duration
 _MARKER_HEAD = struct.Struct("<iii")                 # id, type, action
 _MARKER_POSE = struct.Struct("<10d4fiI?")            # position, orientation, scale, color, lifetime, frame_locked
 #: texture_resource '', texture (stamp 0, frame_id '', format '', no data), no uv_coordinates, text '',
