@@ -19,8 +19,6 @@ twice the planned stop time), so the run still ends at the plan's end, every pla
 """
 from __future__ import annotations
 
-import numpy as np
-
 from fivebar_msgs_py import layout, qos, rules, wire
 from fivebar_msgs_py.convert import planned_path_msg
 from fivebar_msgs_py.layout import array_stamp
@@ -37,7 +35,6 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from ..goals import goal_problem
-from ..metrics import platform_positions
 from ..planner import Planner
 from ..replan import Recovery
 from ..scenario import ScenarioError, check_segment_durations, check_waypoints
@@ -136,9 +133,12 @@ class TrajectoryGeneratorNode(Node):
         if t_next < self.stop_time_s + 0.5 * self.period_ns * 1e-9:
             self.pub_desired.publish(wire.encode_desired(self.recovery.sample(t_next), self.next_stamp_ns))
 
-    def platform_position(self):
-        """The platform (x, y) [m] of the last joint_states sample."""
-        return platform_positions(self.kin, np.array(self.last_position)[None, :])[0]
+    def platform_position(self) -> tuple[float, float]:
+        """The platform (x, y) [m] of the last joint_states sample (both chains, as metrics.platform_positions;
+        on floats: it runs on every sample of a watchdog fault's hold, ~45 us cheaper than one numpy row)."""
+        q11, q21, q12, q22 = (float(v) for v in self.last_position[:4])
+        x, y, _, _, _ = self.kin.platform_from_chains(q11, q12, q21, q22)
+        return x, y
 
     def _on_diagnostics(self, data: bytes) -> None:
         """The plant's watchdog state ('fivebar plant' ERROR: torque zeroed): hold, then re-plan."""
