@@ -57,3 +57,46 @@ def test_fast_dds_takes_the_id_of_the_profile(tmp_path):
                FASTRTPS_DEFAULT_PROFILES_FILE=str(profile), FASTDDS_DEFAULT_PROFILES_FILE=str(profile))
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=60, check=True)
     assert metatraffic_unicast_port(domain, wanted) in json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def test_a_participant_killed_with_sigkill_is_dropped_within_the_profiles_lease(ctx):
+    """A node killed with SIGKILL never says goodbye: its readers stay matched to every writer until its
+    participant's lease runs out, and while they do a per-period writer keeps serving them (the per-node
+    cell's plant lagged for those seconds after a killed controller: docs/realtime.md). The cell's profile
+    sets a 2 s lease (Fast DDS's default: 20 s); the writer here sees the killed reader go within it."""
+    import signal
+    import time
+
+    import rclpy
+    from std_msgs.msg import Float64MultiArray
+
+    from fivebar_msgs_py import qos
+
+    lease_s = float(ET.parse(PROFILE).getroot().find(f".//{NS}leaseDuration/{NS}sec").text)
+    assert lease_s <= 3.0
+    node = rclpy.create_node("lease_probe_writer", context=ctx)
+    pub = node.create_publisher(Float64MultiArray, "lease_probe", qos.STREAM_PUBLISHER)
+    code = ("import rclpy, time; from std_msgs.msg import Float64MultiArray; from fivebar_msgs_py import qos; "
+            "rclpy.init(); n = rclpy.create_node('lease_probe_reader'); "
+            "n.create_subscription(Float64MultiArray, 'lease_probe', lambda m: None, qos.STREAM); "
+            "print('ready', flush=True); time.sleep(60)")
+    reader = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+    try:
+        assert reader.stdout.readline().strip() == "ready"
+        t_end = time.monotonic() + 20.0
+        while pub.get_subscription_count() < 1 and time.monotonic() < t_end:
+            pub.publish(Float64MultiArray(data=[0.0]))
+            time.sleep(0.01)
+        assert pub.get_subscription_count() == 1, "the reader was never matched"
+        reader.send_signal(signal.SIGKILL)
+        reader.wait(10)
+        killed = time.monotonic()
+        while pub.get_subscription_count() > 0 and time.monotonic() < killed + 20.0:
+            pub.publish(Float64MultiArray(data=[0.0]))     # the writer goes on, as the plant does
+            time.sleep(0.001)
+        dropped_after_s = time.monotonic() - killed
+        print(f"killed reader unmatched after {dropped_after_s:.2f} s (lease {lease_s:g} s)")
+        assert dropped_after_s < 2.0 * lease_s + 1.0
+    finally:
+        reader.kill()
+        node.destroy_node()
