@@ -10,12 +10,11 @@
      waits to remove a sample), which at the node's SCHED_FIFO priority can hold a core from the very thread
      it waits for. Seen here: a real-time run across processes hung with the dds.asyn threads of the plant
      and of the supervisor at 92 % of a CPU each, both cores held at SCHED_FIFO 40 (docs/realtime.md).
-     The participant lease is 2 s (announced every 0.4 s; Fast DDS's default: 20 s, every 3 s): a node
-     killed with SIGKILL never says goodbye, and its readers stay matched to every writer until its lease
-     runs out. Meanwhile the writers keep serving them: after a killed controller the per-node real-time
-     cell's plant published 1 to 980 of its 1000 samples a second for the 20 s of the default lease, 0 to
-     810 of them answered on time (2 runs; with 2 s: 920 to 998 published) (tests/test_dds_participant.py: unmatched after 2.0 s here, 20.0 s
-     with the default). -->
+     The participant lease stays Fast DDS's default (20 s). A node killed with SIGKILL stays matched that
+     long, and the per-node plant lagged for those 20 s after a killed controller; a 2 s lease ended that,
+     but every process then checks each peer's lease ten times as often, and Fast DDS 2.14 deadlocks when
+     that check meets a receive thread removing a leaving peer's endpoints (eProsima/Fast-DDS#6502, open):
+     a cell's monitor hung so at the end of a run, 1 in about 13 per-node runs (docs/realtime.md). -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
     <transport_descriptors>
@@ -36,12 +35,6 @@
     </transport_descriptors>
     <participant profile_name="fivebar_loopback" is_default_profile="true">
       <rtps>
-        <builtin>
-          <discovery_config>
-            <leaseDuration><sec>2</sec></leaseDuration>
-            <leaseAnnouncement><sec>0</sec><nanosec>400000000</nanosec></leaseAnnouncement>
-          </discovery_config>
-        </builtin>
         <userTransports>
           <transport_id>fivebar_shm</transport_id>
           <transport_id>fivebar_loopback_udp</transport_id>
