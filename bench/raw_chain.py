@@ -17,6 +17,11 @@ import time
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("ROS_DOMAIN_ID", "66")
+# the cell's Fast DDS profile (loopback transports; the flow controllers' sender thread off SCHED_FIFO,
+# where it busy-waits: without it a harness process held a core for 9 minutes) for this process and
+# the chain's processes it starts, before the first participant
+from fivebar_msgs_py.dds import profile_environment  # noqa: E402  (pure Python)
+os.environ.update(profile_environment())
 
 import rclpy  # noqa: E402
 from rclpy.context import Context  # noqa: E402
@@ -25,7 +30,7 @@ from std_msgs.msg import Float64MultiArray  # noqa: E402
 
 from fivebar_msgs_py import qos  # noqa: E402
 from fivebar_msgs_py.node_tools import make_executor, spin_until  # noqa: E402
-from fivebar_msgs_py.realtime import SchedulingRequest, apply_scheduling, scheduled  # noqa: E402
+from fivebar_msgs_py.realtime import SchedulingRequest, apply_scheduling, parse_cpus, scheduled  # noqa: E402
 from fivebar_sim.loop import StepScheduler  # noqa: E402
 
 NAMES = ("plant", "traj", "ctc", "vc", "supervisor")
@@ -122,14 +127,23 @@ def drive(plant: RawPlant, executor, context, mode: str, seconds: float) -> dict
     return {"steps_per_s": plant.scheduler.steps / wall, **plant.scheduler.summary()}
 
 
-def run_chain(mode: str, seconds: float, processes: bool, priority: int = 0, pipeline_periods: int = 1) -> dict:
+#: The cell's node of each chain node (its CPU set in a cell across processes: fivebar_control.cell.cpu_split).
+CELL_NODES = {"plant": "plant", "traj": "trajectory_generator", "ctc": "ctc_controller", "vc": "vc_controller",
+              "supervisor": "supervisor"}
+
+
+def run_chain(mode: str, seconds: float, processes: bool, priority: int = 0, pipeline_periods: int = 1,
+              cpus: dict[str, str] | None = None) -> dict:
     """The chain in this process (``processes`` False) or one process per node; ``priority``: SCHED_FIFO
-    priority of every chain process (0: normal), set before rclpy starts as the cell's nodes do."""
-    with scheduled(SchedulingRequest(priority), "raw chain"):
-        return _run_chain(mode, seconds, processes, priority, pipeline_periods)
+    priority of every chain process (0: normal), set before rclpy starts as the cell's nodes do; ``cpus``:
+    each process's CPU set by cell node name ('0,1' strings, as realtime_cpus; None: unpinned)."""
+    cpus = {name: (cpus or {}).get(CELL_NODES[name], "") for name in NAMES}
+    with scheduled(SchedulingRequest(priority, cpus=parse_cpus(cpus["plant"])), "raw chain"):
+        return _run_chain(mode, seconds, processes, priority, pipeline_periods, cpus)
 
 
-def _run_chain(mode: str, seconds: float, processes: bool, priority: int, pipeline_periods: int) -> dict:
+def _run_chain(mode: str, seconds: float, processes: bool, priority: int, pipeline_periods: int,
+               cpus: dict[str, str]) -> dict:
     context = Context()
     rclpy.init(context=context, args=[])
     procs = []
@@ -138,7 +152,8 @@ def _run_chain(mode: str, seconds: float, processes: bool, priority: int, pipeli
         if processes:
             import subprocess
             for name in NAMES[1:]:
-                procs.append(subprocess.Popen([sys.executable, __file__, name, mode, str(seconds + 10), str(priority)]))
+                procs.append(subprocess.Popen([sys.executable, __file__, name, mode, str(seconds + 10), str(priority),
+                                               cpus[name]]))
             names = ["plant"]
         else:
             names = list(NAMES)
@@ -162,7 +177,8 @@ def _run_chain(mode: str, seconds: float, processes: bool, priority: int, pipeli
 
 if __name__ == "__main__":
     name, mode, seconds = sys.argv[1], sys.argv[2], float(sys.argv[3])
-    apply_scheduling(SchedulingRequest(int(sys.argv[4]) if len(sys.argv) > 4 else 0), f"raw_{name}")
+    apply_scheduling(SchedulingRequest(int(sys.argv[4]) if len(sys.argv) > 4 else 0,
+                                       cpus=parse_cpus(sys.argv[5] if len(sys.argv) > 5 else "")), f"raw_{name}")
     ctx = Context()
     rclpy.init(context=ctx, args=[])
     ex = make_executor("events", ctx)
