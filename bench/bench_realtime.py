@@ -10,7 +10,8 @@ floor (bench/machine_floor.py: a loop with no ROS and no work at the plant's pol
 with a C compiler, in C: the periods the machine itself gives a 1 kHz loop), the raw chain
 (bench/raw_chain.py: the cell plant's protocol with trivial callbacks) and the cell
 (`fivebar cell --mode realtime`), and the cell/raw and cell/floor ratios of the medians. Both run with the same
-scheduling (SCHED_FIFO ``--rt-priority``, ``RMW_FASTRTPS_PUBLICATION_MODE``). The background load is
+scheduling (SCHED_FIFO ``--rt-priority``, ``RMW_FASTRTPS_PUBLICATION_MODE``, across processes the cell's
+CPU sets with ``--cpu-split``: fivebar_control.cell.cpu_split). The background load is
 ``--load-processes`` busy loops at normal priority, started before and stopped after each run (bounded
 by the run's length). Then the period breakdown: where the microseconds of one period go, per node and
 callback, in a one-process cell (lock-step and real time).
@@ -35,7 +36,7 @@ import machine_floor  # noqa: E402
 import raw_chain  # noqa: E402
 from bench_cell import scenario_file  # noqa: E402
 
-from fivebar_control.cell import run_cell  # noqa: E402
+from fivebar_control.cell import cpu_split, run_cell  # noqa: E402
 
 LAYOUTS = (("one process", False), ("one process per node", True))
 
@@ -63,11 +64,13 @@ def background_load(processes: int, seconds: float):
 def one_row(kind: str, processes: bool, d: int, args, spec: str, tmp: Path, n: int) -> dict | None:
     if kind in ("python", "c"):
         return machine_floor.run_floor(args.seconds, args.rt_priority, kind, tmp, d)
-    if kind == "raw":
-        return raw_chain.run_chain("realtime", args.seconds, processes, args.rt_priority, d)
+    split = processes and args.cpu_split
+    if kind == "raw":       # across processes with the cell's CPU sets (cpu_split), as the cell
+        cpus = cpu_split(os.sched_getaffinity(0)) if split and args.rt_priority > 0 else None
+        return raw_chain.run_chain("realtime", args.seconds, processes, args.rt_priority, d, cpus)
     bag = tmp / f"rt-{processes}-{d}-{n}.mcap"
     run = run_cell(spec, "realtime", processes=processes, bag=bag, rt_priority=args.rt_priority,
-                   pipeline_periods=d)
+                   pipeline_periods=d, split_cpus=split)
     bag.unlink()
     loop = run.summary["loop"]
     loop["crossings"] = f"{run.summary['crossings_done']}/{run.summary['crossings_planned']}"
@@ -104,6 +107,7 @@ def harness(args) -> None:
     print()
     print(f"repeats {args.repeats}, {args.seconds:g} s each, SCHED_FIFO {args.rt_priority}, "
           f"RMW_FASTRTPS_PUBLICATION_MODE={os.environ.get('RMW_FASTRTPS_PUBLICATION_MODE', '(each chain its default)')}; "
+          f"across processes {'CPU sets ' + str(cpu_split(os.sched_getaffinity(0))) if args.cpu_split else 'unpinned'}; "
           "min/median/max")
     print(HEADER)
     for row in rows:
@@ -212,6 +216,8 @@ def main() -> int:
     ap.add_argument("--rows", nargs="+", default=None, metavar="LAYOUT:D",
                     help="only these rows, e.g. one:1 processes:2 (default: every layout and --pipeline-periods)")
     ap.add_argument("--breakdown-only", action="store_true", help="only the per-node period breakdown")
+    ap.add_argument("--cpu-split", action="store_true",
+                    help="one process per node: both chains with the cell's CPU sets (cell.cpu_split; default unpinned)")
     args = ap.parse_args()
     if args.publication_mode:
         os.environ["RMW_FASTRTPS_PUBLICATION_MODE"] = args.publication_mode

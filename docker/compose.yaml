@@ -29,7 +29,9 @@ x-cell: &cell
   # Real time (FIVEBAR_MODE=realtime): each node sets SCHED_FIFO for itself before rclpy starts, at its
   # `realtime_priority` from the parameter file (40 for the whole control path, the recorder 30, the
   # drawing normal; fivebar_control.cell.realtime_parameters); these grant it. A node
-  # that is refused runs on with one warning.
+  # that is refused runs on with one warning. No node is pinned to a CPU; `fivebar cell --processes
+  # --cpu-split` splits them over two halves of the CPUs (cell.cpu_split), which a service does with
+  # `cpuset: "0"` (plant, ctc_controller, supervisor) or `cpuset: "1"` (the others).
   cap_add: [SYS_NICE]
   ulimits:
     rtprio: 49          # fivebar_msgs_py.realtime.MAX_PRIORITY

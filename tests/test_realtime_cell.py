@@ -3,6 +3,9 @@
 Figures are checked for presence and consistency only (never a speed): the machine is shared."""
 from __future__ import annotations
 
+import os
+import re
+
 import numpy as np
 import pytest
 import yaml
@@ -55,7 +58,8 @@ def assert_loop_figures_sane(loop: dict, steps_expected: int, d: int) -> None:
 
 @pytest.mark.parametrize("processes", [False, True], ids=["one-process", "processes"])
 def test_realtime_paper_run_reports_its_timing_and_crosses_8_of_8_when_on_time(tmp_path, processes):
-    run = run_cell("paper", "realtime", processes=processes, bag=tmp_path / "rt.mcap")
+    # across processes with the CPU split (cell.cpu_split; the per-node fault tests run unpinned)
+    run = run_cell("paper", "realtime", processes=processes, bag=tmp_path / "rt.mcap", split_cpus=processes)
     s = run.summary
     scenario = load_scenario("paper")
     # safe whatever the machine's load: finite, within the actuator limit
@@ -71,8 +75,16 @@ def test_realtime_paper_run_reports_its_timing_and_crosses_8_of_8_when_on_time(t
         assert set(scheduling) >= {"plant", "supervisor", "recorder", "mechanism_publisher"}
         # the control path at one priority, the recorder below it, the drawing at normal priority
         if scheduling["plant"].startswith("SCHED_FIFO"):       # granted (root, or CAP_SYS_NICE and rtprio)
-            priority = {n: int(scheduling[n].split()[1]) for n in ("plant", "supervisor", "recorder")}
+            priority = {n: int(re.match(r"SCHED_FIFO (\d+)", scheduling[n]).group(1))
+                        for n in ("plant", "supervisor", "recorder")}
             assert priority["supervisor"] == priority["plant"] > priority["recorder"] > 0, scheduling
+            # pinned as cell.cpu_split: the plant, the CTC and the supervisor on one CPU set, the VC on the other
+            cpus = {n: re.search(r"CPUs ([\d,]+)", scheduling[n]) for n in
+                    ("plant", "ctc_controller", "supervisor", "vc_controller")}
+            if len(os.sched_getaffinity(0)) >= 2:
+                assert all(cpus.values()), scheduling
+                cpus = {n: m.group(1) for n, m in cpus.items()}
+                assert cpus["plant"] == cpus["ctc_controller"] == cpus["supervisor"] != cpus["vc_controller"]
         assert scheduling["mechanism_publisher"].startswith("SCHED_OTHER"), scheduling
 
 

@@ -146,3 +146,32 @@ def test_dds_threads_inherit_fifo_except_the_busy_waiting_flow_controller_sender
     assert sender and all(p == [out["other"], 0] for p in sender.values()), out["threads"]
     assert others and all(p == [out["fifo"], 5] for p in others.values()), out["threads"]
     assert "Problem to set" not in out["stderr"]
+
+
+def test_cpu_split_keeps_the_chain_plant_ctc_supervisor_on_one_half_and_the_vc_beside_it():
+    from fivebar_control.cell import RT_CPU_GROUPS, cpu_split
+    assert cpu_split([3]) == {}                         # one CPU: nothing to split
+    for cpus in ([1, 0], range(3), range(4), [2, 5, 7, 9, 11]):
+        split = {name: parse_cpus(text) for name, text in cpu_split(cpus).items()}
+        assert set(split) == set(RT_CPU_GROUPS)
+        first, second = split["plant"], split["vc_controller"]
+        assert split["ctc_controller"] == split["supervisor"] == first          # the chain's serial part
+        assert all(split[n] == second for n in ("trajectory_generator", "recorder", "state_estimator"))
+        # two disjoint halves of exactly the CPUs given, each as large as the other within one CPU
+        assert not set(first) & set(second) and set(first) | set(second) == set(cpus)
+        assert abs(len(first) - len(second)) <= 1 and max(first) < min(second)
+
+
+@pytest.mark.parametrize("mode, processes, priority, split, pinned", [
+    ("realtime", True, 40, True, True), ("realtime", True, 40, None, False), ("realtime", True, 0, True, False),
+    ("realtime", False, 40, True, False), ("lockstep", True, 40, True, False)])
+def test_only_a_realtime_cell_across_processes_pins_its_nodes_when_asked(tmp_path, mode, processes, priority, split,
+                                                                          pinned):
+    from fivebar_control.cell import cpu_split, node_parameters
+    from fivebar_control.scenario import load_scenario
+    asked = {} if split is None else {"split_cpus": split}          # None: the default, unpinned
+    params = node_parameters(load_scenario("paper"), mode, tmp_path / "b.mcap", processes, priority, None, **asked)
+    expected = {n: cpus for n, cpus in cpu_split(os.sched_getaffinity(0)).items() if n in params} if pinned else {}
+    assert not pinned or len(os.sched_getaffinity(0)) < 2 or {"plant", "vc_controller", "recorder"} <= set(expected)
+    assert {n: p["realtime_cpus"] for n, p in params.items() if "realtime_cpus" in p} == expected
+    assert "realtime_cpus" not in params["mechanism_publisher"]         # the drawing stays where the OS puts it

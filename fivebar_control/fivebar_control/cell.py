@@ -15,6 +15,7 @@ import os
 import tempfile
 import time
 from pathlib import Path
+from typing import Iterable
 
 import rclpy
 import yaml
@@ -102,6 +103,29 @@ RT_PRIORITY_OFFSETS = {"plant": 0, "state_estimator": 0, "ctc_controller": 0, "v
                        "supervisor": 0, "trajectory_generator": 0, "recorder": -10}
 
 
+#: One process per node in real time, opt-in (``split_cpus``, ``fivebar cell --cpu-split``): the nodes' CPU
+#: sets (``realtime_cpus``), two groups on the two halves of the CPUs the cell may use (one CPU each on 2
+#: cores). The chain of a period is plant -> (CTC, VC) -> supervisor -> plant: the plant, the CTC and the
+#: supervisor share a half, the VC computes beside them on the other with the trajectory generator, the
+#: recorder and the estimator. Unpinned, each SCHED_FIFO process migrated 100-2300 times a second between
+#: the two cores; pinned, none. Measured here (2 cores, d = 2, SCHED_FIFO 40, alternating runs; docs/realtime.md):
+#: paper runs better pinned in 8 of 12 pairs, the raw chain in 2 of 4 and the harness's blocks not at all,
+#: so it is not the default.
+RT_CPU_GROUPS = {"plant": 0, "ctc_controller": 0, "supervisor": 0,
+                 "vc_controller": 1, "state_estimator": 1, "trajectory_generator": 1, "recorder": 1}
+
+
+def cpu_split(cpus: Iterable[int]) -> dict[str, str]:
+    """``realtime_cpus`` of each node of :data:`RT_CPU_GROUPS` for a cell that may use ``cpus``: group 0
+    on the lower half, group 1 on the upper half ('0' and '1' on 2 CPUs); {} on fewer than 2 CPUs."""
+    cpus = sorted(set(cpus))
+    if len(cpus) < 2:
+        return {}
+    half = len(cpus) // 2
+    halves = (",".join(map(str, cpus[:half])), ",".join(map(str, cpus[half:])))
+    return {name: halves[group] for name, group in RT_CPU_GROUPS.items()}
+
+
 #: Fast DDS publication mode of a real-time one-process cell (unless RMW_FASTRTPS_PUBLICATION_MODE is set):
 #: with the intra-process bus, DDS serves only the watchers' processes, and the asynchronous mode hands
 #: that to Fast DDS's thread. Measured (paper, SCHED_FIFO, quiet): deadline fraction 0.92-0.97
@@ -149,14 +173,20 @@ class CellRun:
 
 
 def node_parameters(scenario: Scenario, mode: str, bag_path: Path, processes: bool,
-                    rt_priority: int = DEFAULT_RT_PRIORITY, pipeline_periods: int | None = None) -> dict[str, dict]:
+                    rt_priority: int = DEFAULT_RT_PRIORITY, pipeline_periods: int | None = None,
+                    split_cpus: bool = False) -> dict[str, dict]:
     """Parameters of every node for one run (ROS parameter names and values): the scenario's
     (node_parameters.scenario_parameters) and the run's (mode, start-up, the recorder's bag, the
-    real-time ones of :func:`realtime_parameters`; ``pipeline_periods`` None: the scenario's)."""
+    real-time ones of :func:`realtime_parameters`; ``pipeline_periods`` None: the scenario's; with
+    ``split_cpus`` a real-time cell across processes pins its nodes as :func:`cpu_split`)."""
     params = scenario_parameters(scenario)
     d = scenario.pipeline_periods if pipeline_periods is None else PIPELINE_PERIODS.check(pipeline_periods)
     for name, extra in realtime_parameters(scenario, mode, rt_priority, d).items():
         params[name] = {**params.get(name, {}), **extra}
+    if processes and split_cpus and mode == "realtime" and rt_priority > 0:
+        for name, cpus in cpu_split(os.sched_getaffinity(0)).items():
+            if name in params:
+                params[name]["realtime_cpus"] = cpus
     params["plant"].update(mode=mode, min_state_subscribers=STATE_SUBSCRIBERS,
                            start_delay_s=START_DELAY_S["processes" if processes else "one process"])
     if "state_estimator" in cell_nodes(scenario):
@@ -406,8 +436,11 @@ def realtime_parameters(scenario: Scenario, mode: str, rt_priority: int, pipelin
 
 
 def scheduling_text(grant) -> str:
-    """'SCHED_FIFO 40' (+ what was refused): what a process really got."""
+    """'SCHED_FIFO 40' (+ ', CPUs 1' when pinned to part of the machine, + what was refused): what a
+    process really got."""
     text = f"{grant.policy} {grant.priority}" + (", memory locked" if grant.memory_locked else "")
+    if grant.cpus and len(grant.cpus) < (os.cpu_count() or 0):
+        text += f", CPUs {','.join(map(str, grant.cpus))}"
     return text + (f" (requested {grant.requested.priority}; refused: {'; '.join(grant.refusals)})"
                    if grant.refusals else "")
 
@@ -423,11 +456,13 @@ def process_scheduling(pid: int) -> str:
 def run_cell(scenario: str | Path | Scenario, mode: str = "lockstep", *, processes: bool = False,
              bag: str | Path | None = None, overwrite: bool = False, controller: str | None = None,
              executor: str = "events", timeout_s: float | None = None,
-             rt_priority: int = DEFAULT_RT_PRIORITY, pipeline_periods: int | None = None) -> CellRun:
+             rt_priority: int = DEFAULT_RT_PRIORITY, pipeline_periods: int | None = None,
+             split_cpus: bool = False) -> CellRun:
     """Run a scenario ('paper', a YAML path or a Scenario) on the node graph and summarise it from its
     bag. ``bag``: the MCAP file (default :func:`default_bag_path`; an existing file is replaced only
     with ``overwrite``); ``rt_priority``: SCHED_FIFO priority of the real-time cell's control path
-    (0: normal scheduling); ``pipeline_periods``: the pipeline depth d (None: the scenario's)."""
+    (0: normal scheduling); ``pipeline_periods``: the pipeline depth d (None: the scenario's);
+    ``split_cpus``: real time with ``processes``, the nodes' CPU sets of :func:`cpu_split` (default: unpinned)."""
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
     if not isinstance(scenario, Scenario):
@@ -435,7 +470,7 @@ def run_cell(scenario: str | Path | Scenario, mode: str = "lockstep", *, process
     if controller:
         scenario = scenario.with_controller(controller)
     bag_path = prepare_bag_path(bag if bag else default_bag_path(scenario, mode), overwrite or not bag)
-    params = node_parameters(scenario, mode, bag_path, processes, rt_priority, pipeline_periods)
+    params = node_parameters(scenario, mode, bag_path, processes, rt_priority, pipeline_periods, split_cpus)
     if processes:
         stats, counts = run_processes(scenario, params, timeout_s)
     else:

@@ -47,7 +47,8 @@ def cmd_cell(args) -> int:
     os.environ.update(ros_environment())
     with StopRequest():     # a signal ends the run early (run_cell says so), never the summary of it
         run = run_cell(scenario_from_args(args), args.mode, processes=args.processes, bag=args.bag,
-                       overwrite=args.overwrite, executor=args.executor, rt_priority=args.rt_priority, pipeline_periods=args.pipeline_periods)
+                       overwrite=args.overwrite, executor=args.executor, rt_priority=args.rt_priority, pipeline_periods=args.pipeline_periods,
+                       split_cpus=args.cpu_split)
     print_summary(run.summary, args.json)
     if not args.json:
         print(f"bag: {run.bag_path}", file=sys.stderr)
@@ -77,6 +78,9 @@ def build_parser() -> argparse.ArgumentParser:
     cell.add_argument("--pipeline-periods", type=argparse_type(PIPELINE_PERIODS), metavar="D",
                       help="pipeline depth d: the command answering sample k is applied at tick k + d "
                       "(default: the scenario's pipeline_periods, 1)")
+    cell.add_argument("--cpu-split", action="store_true",
+                      help="realtime mode with --processes: pin the plant, CTC and supervisor to one half of "
+                      "the CPUs and the other nodes to the other half (default: unpinned)")
     cell.set_defaults(func=cmd_cell)
     add_commands(sub)
     from .view.cli import add_command as add_view_command
