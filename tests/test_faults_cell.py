@@ -116,7 +116,11 @@ def zero_torque_runs(applied: np.ndarray) -> list[tuple[int, int]]:
 # (1 of 9 runs with fresh IDs and spares). With Fast DDS's sender thread at SCHED_OTHER as well (the cell's
 # profile), 15 of 17 runs passed; in the failed run examined, the restarted CTC never answered (zero torque
 # from the fault to the run's end; the fault-log check failed first, on the floored sample index since
-# rounded: sample_index). The stalled supervisor (SIGSTOP, no death) recovers.
+# rounded: sample_index). 2026-12-24: 11 of 11 passed (6 unpinned, 5 with the CPU split); read from the
+# bags, the restarted CTC answered 1.3-4.3 s after the kill, and the plant itself lagged for ~20 s after
+# it (Fast DDS's participant lease: the dead CTC's readers stay matched that long; a shorter lease
+# deadlocks Fast DDS 2.14 at a run's end, docs/realtime.md). The stalled supervisor (SIGSTOP, no death)
+# recovers.
 KILLED_CTC_RECOVERY = pytest.mark.xfail(reason="killed CTC across processes in real time: CPU-bound layout, "
                                         "Fast DDS stalls in some runs (open, issue 9)", strict=False)
 
