@@ -28,12 +28,13 @@ PLAIN = [t for t in layout.MESSAGE_TYPES if t != layout.JOINT_STATES]
 
 
 def write_actuated_bag(path, scenario, record, estimation, *, truth=True, failures=0, ambiguous=None,
-                       wall_clock=False):
+                       wall_clock=False, no_estimate=()):
     """The run as an actuated-only cell records it: joint_states (q11, q21 of the truth, effort = applied
     torque), estimator/joint_states and estimator/state from the estimation record, plant/truth, and one
     estimator diagnostics report with ``failures`` check failures; ``ambiguous``: the flag per row;
     ``wall_clock``: stamps from 1.7e18 ns (a real-time bag; the estimator's JointState then carries the
-    stamp as the decoders give it, layout.array_stamp)."""
+    stamp as the decoders give it, layout.array_stamp); ``no_estimate``: rows without the estimator's topics
+    (samples a real-time estimator skipped)."""
     offset = 1_700_000_000_000_000_123 if wall_clock else 0
     w = write_record_bag(path, record, scenario, topics=PLAIN, finish=False, stamp_offset_ns=offset,
                          mode="realtime" if wall_clock else "lockstep")
@@ -48,6 +49,11 @@ def write_actuated_bag(path, scenario, record, estimation, *, truth=True, failur
         log = 1_700_000_000_000_000_000 + s
         tq = record.joint_position[k][:2], record.joint_velocity[k][:2]
         w.write("/joint_states", wire.encode_actuated_joint_state(s, *tq, record.applied_torque[k]), log, s)
+        if truth:
+            w.write("/" + layout.PLANT_TRUTH, wire.encode_array(
+                (*estimation.truth_state[k], estimation.truth_assembly_mode[k], s), layout.TRUTH_FIELDS), log, s)
+        if k in no_estimate:
+            continue
         X = estimation.state[k]
         pos, vel, *_ = dyn.joints(tuple(X.tolist()), (0.0,) * 4)       # as the estimator node publishes them
         w.write("/" + layout.ESTIMATED_JOINT_STATES, wire.encode_joint_state(layout.array_stamp(s), pos, vel,
@@ -55,9 +61,6 @@ def write_actuated_bag(path, scenario, record, estimation, *, truth=True, failur
         w.write("/" + layout.ESTIMATOR_STATE, wire.encode_array(
             (X[2], X[3], X[6], X[7], *estimation.platform_covariance[k].reshape(16), estimation.assembly_mode[k],
              float(flags[k]), 0.0, 0.0, s), layout.ESTIMATOR_FIELDS), log + 2, s)
-        if truth:
-            w.write("/" + layout.PLANT_TRUTH, wire.encode_array(
-                (*estimation.truth_state[k], estimation.truth_assembly_mode[k], s), layout.TRUTH_FIELDS), log, s)
     report = DiagnosticArray(status=[DiagnosticStatus(name=layout.ESTIMATOR_STATUS, values=[
         KeyValue(key="consistency_failures", value=str(failures))])])
     report.header.stamp = convert.ns_to_time(int(stamps[-1]))
@@ -104,6 +107,30 @@ def test_a_real_time_bag_matches_the_estimate_by_its_rounded_stamp(run, tmp_path
     assert info.mode == "realtime" and not any(info.missing.values()), info.missing
     assert estimation_summary(info.estimation, scenario.model_params) == estimation_summary(estimation,
                                                                                           scenario.model_params)
+
+
+def test_rows_the_estimator_skipped_are_counted_not_compared_with_a_later_truth(run, tmp_path):
+    """A real-time estimator that skipped samples across a crossing: the bag's rows without its estimate
+    hold the previous one, on the other side of the locus from the truth; they are no error of the
+    estimator, so the summary counts them apart and compares only the estimated rows."""
+    scenario, record, estimation, _, _ = run
+    crossing = int(np.flatnonzero(np.diff(estimation.truth_assembly_mode))[0]) + 1
+    skipped = set(range(crossing - 15, crossing + 25))
+    path = tmp_path / "skipped.mcap"
+    write_actuated_bag(path, scenario, record, estimation, no_estimate=skipped)
+    _, info = read_run(path)
+    held = info.estimation.assembly_mode[sorted(skipped)] != info.estimation.truth_assembly_mode[sorted(skipped)]
+    assert np.count_nonzero(held) > 0          # held across the crossing: what a naive count calls wrong
+    s = estimation_summary(info.estimation, scenario.model_params)
+    assert s["estimation_unmatched_periods"] == len(skipped)
+    full = estimation_summary(estimation, scenario.model_params)
+    assert full["estimation_unmatched_periods"] == 0
+    assert s["assembly_mode_mismatches_outside_band"] == full["assembly_mode_mismatches_outside_band"] == 0
+    # the mismatches left are the estimator's own, on the rows it estimated (a flip a period after the truth's)
+    kept = np.ones(len(record), dtype=bool)
+    kept[sorted(skipped)] = False
+    own = estimation.assembly_mode[kept] != estimation.truth_assembly_mode[kept]
+    assert s["assembly_mode_mismatch_periods"] == np.count_nonzero(own)
 
 
 def test_ambiguous_stops_are_counted_once_each_and_failures_come_from_the_report(run, tmp_path):

@@ -484,6 +484,10 @@ class EstimationRecord:
     crossings: int = 0
     ambiguous_events: int = 0
     consistency_failures: int = 0
+    #: (N,) bool: the rows with both the estimator's estimate and the plant's truth of that very sample (a
+    #: bag's other rows hold the previous ones: a real-time estimator or recorder that missed samples);
+    #: None: every row (headless)
+    matched: np.ndarray | None = None
 
     @classmethod
     def empty(cls, n: int) -> "EstimationRecord":
@@ -515,13 +519,17 @@ def locus_distances(params: FiveBarParameters, state: np.ndarray) -> np.ndarray:
 
 def estimation_summary(record: EstimationRecord, params: FiveBarParameters) -> dict:
     """Estimation error against the truth, crossings seen by the estimator vs the plant's, mode agreement
-    outside +-MODE_CHECK_BAND_M of the locus, ambiguous stops and the pose NEES (2 dof)."""
-    err = record.state - record.truth_state
+    outside +-MODE_CHECK_BAND_M of the locus, ambiguous stops and the pose NEES (2 dof), over the rows where
+    both are of the same sample (``record.matched``: a held estimate beside a later truth is no error of the
+    estimator; in a per-node real-time run all 28 "wrong mode" rows were such); the others are counted."""
+    have = np.ones(len(record.time_s), dtype=bool) if record.matched is None else np.asarray(record.matched, bool)
+    truth = record.truth_state[have]
+    err = record.state[have] - truth
     pose = np.hypot(err[:, 2], err[:, 3])
     vel = np.hypot(err[:, 6], err[:, 7])
-    outside = np.abs(locus_distances(params, record.truth_state)) > MODE_CHECK_BAND_M
-    wrong = record.assembly_mode != record.truth_assembly_mode
-    cov = record.platform_covariance[:, :2, :2]
+    outside = np.abs(locus_distances(params, truth)) > MODE_CHECK_BAND_M
+    wrong = record.assembly_mode[have] != record.truth_assembly_mode[have]
+    cov = record.platform_covariance[have][:, :2, :2]
     e = err[:, 2:4]
     det = cov[:, 0, 0] * cov[:, 1, 1] - cov[:, 0, 1] * cov[:, 1, 0]
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -536,7 +544,8 @@ def estimation_summary(record: EstimationRecord, params: FiveBarParameters) -> d
         "assembly_mode_mismatches_outside_band": int(np.count_nonzero(wrong & outside)),
         "assembly_mode_mismatch_periods": int(np.count_nonzero(wrong)),
         "ambiguous_stops": int(record.ambiguous_events),
-        "ambiguous_periods": int(np.count_nonzero(record.ambiguous)),
+        "ambiguous_periods": int(np.count_nonzero(record.ambiguous[have])),
+        "estimation_unmatched_periods": int(np.count_nonzero(~have)),
         "estimation_consistency_failures": int(record.consistency_failures),
         "nees_pose_mean": float(np.mean(nees)) if n else math.nan,
         "nees_pose_in_95_fraction": float(np.mean((nees >= NEES_2DOF_95[0]) & (nees <= NEES_2DOF_95[1]))) if n

@@ -86,7 +86,7 @@ def estimation_record(estimate: Matched, truth: Matched, joints: tuple[np.ndarra
         assembly_mode=np.nan_to_num(mode).astype(int), ambiguous=ambiguous, truth_state=t[:, :8],
         truth_assembly_mode=np.nan_to_num(t[:, 8]).astype(int),
         crossings=int(np.count_nonzero(np.diff(tracked))), ambiguous_events=int(np.count_nonzero(rising)),
-        consistency_failures=consistency_failures)
+        consistency_failures=consistency_failures, matched=estimate.found & truth.found)
 
 
 def actuated_run(topic: dict, stamps: np.ndarray, params: FiveBarParameters, diagnostics: list) -> ActuatedRun:
