@@ -33,6 +33,9 @@ SHORT = {"name": "short", "waypoints": [[0.0, 0.15], [0.0, 0.035], [-0.025, 0.02
          "controller": "multi", "hold_s": 0.05}
 MAX_FRAMES = 300
 CHROMIUM = "/usr/bin/chromium"
+#: The longest animation-frame interval allowed for in the page's play clock [s] (60 Hz frames, or 30 Hz
+#: when headless Chromium throttles them on a loaded machine).
+ANIMATION_FRAME_S = 1.0 / 30.0
 
 
 @pytest.fixture(scope="module")
@@ -264,14 +267,16 @@ def test_page_in_chromium_follows_the_slider_to_the_bags_position(run, browser, 
     with open(tmp_path / "view.png", "wb") as f:        # for a look when the test fails
         f.write(base64.b64decode(browser.send("Page.captureScreenshot", format="png")["data"]))
     # play advances the time at the chosen speed, pause stops it
-    t_wall = time.monotonic()           # before the click: the page's clock starts inside the call
+    # before the click: the page's clock starts inside the call, at the timestamp of the first animation
+    # frame after it (a frame's begin time, which can precede the click by up to a frame interval)
+    t_wall = time.monotonic()
     browser.js("window.fivebarView.seek(0); document.getElementById('speed').value = '0.25';"
                " document.getElementById('play').click();")
     browser.wait("parseFloat(document.getElementById('mechanism').dataset.timeS) > 0.02")
     browser.js("document.getElementById('play').click()")
     elapsed = time.monotonic() - t_wall
     paused = float(browser.js("document.getElementById('mechanism').dataset.timeS"))
-    assert 0.02 < paused <= 0.25 * elapsed + data["stride"] * dt
+    assert 0.02 < paused <= 0.25 * (elapsed + ANIMATION_FRAME_S) + data["stride"] * dt
     time.sleep(0.2)
     assert float(browser.js("document.getElementById('mechanism').dataset.timeS")) == paused
     assert browser.problems() == []
