@@ -529,7 +529,7 @@ def estimation_summary(record: EstimationRecord, params: FiveBarParameters) -> d
     vel = np.hypot(err[:, 6], err[:, 7])
     outside = np.abs(locus_distances(params, truth)) > MODE_CHECK_BAND_M
     wrong = record.assembly_mode[have] != record.truth_assembly_mode[have]
-    cov = record.platform_covariance[have][:, :2, :2]
+    cov = record.platform_covariance[have, :2, :2]
     e = err[:, 2:4]
     det = cov[:, 0, 0] * cov[:, 1, 1] - cov[:, 0, 1] * cov[:, 1, 0]
     with np.errstate(divide="ignore", invalid="ignore"):
