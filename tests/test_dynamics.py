@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from fivebar_control.scenario import scenario_from_mapping
-from fivebar_sim.dynamics import FiveBarDynamicsBase, PinocchioFiveBar, RedundantKKTFiveBar, make_dynamics, rk4_step
+from fivebar_sim.backends import BACKEND_NAMES, DEFAULT_BACKEND
+from fivebar_sim.dynamics import BACKENDS, FiveBarDynamicsBase, PinocchioFiveBar, RedundantKKTFiveBar, make_dynamics, rk4_step
 from fivebar_sim.kinematics import assembly_mode, smallest_singular_direction
 from fivebar_sim.parameters import FiveBarParameters, ParameterError, load_parameters
 from fivebar_sim.plant import CommandError, FiveBarPlant
@@ -64,6 +65,11 @@ def test_free_motion_through_type2_conserves_energy_and_closure(free_runs, backe
     # the platform started above the locus moving along t_s and crossed it: the assembly mode changed
     assert modes[0] == 1 and modes[-1] == -1
     assert int(np.count_nonzero(np.diff(modes))) == 1
+
+
+def test_the_backend_names_a_scenario_may_give_are_the_dynamics_formulations():
+    assert tuple(BACKENDS) == BACKEND_NAMES and DEFAULT_BACKEND in BACKENDS
+    assert make_dynamics(PARAMS).name == DEFAULT_BACKEND
 
 
 def test_kinetic_energy_matches_the_identified_model_form():

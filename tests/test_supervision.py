@@ -157,3 +157,18 @@ def test_supervision_a_restart_activates_a_warm_spare_that_has_done_its_imports(
     finally:
         procs.stop(grace_s=1.0)
     assert not [c for c in children if c.is_running() and c.status() != psutil.STATUS_ZOMBIE]
+
+
+def test_supervision_a_control_node_imports_none_of_the_plants_dynamics():
+    """A controller's process (its start, its restart, its warm spare) imports neither Pinocchio nor the
+    plant's compiled kernels nor scipy: the plant's dynamics take ~0.5 s of CPU to import and ~120 MB, in
+    a cell whose cores are busy with the control path (docs/realtime.md, a fault)."""
+    import json
+    import subprocess
+    nodes = ("ctc_controller", "vc_controller", "supervisor", "trajectory_generator")
+    code = ("import importlib, json, sys\n"
+            "for name in sys.argv[1:]: importlib.import_module('fivebar_control.nodes.' + name)\n"
+            "print(json.dumps(sorted(m for m in ('pinocchio', 'numba', 'scipy', 'fivebar_sim.dynamics', "
+            "'fivebar_sim.plant') if m in sys.modules)))")
+    out = subprocess.run([sys.executable, "-c", code, *nodes], capture_output=True, text=True, check=True)
+    assert json.loads(out.stdout) == []

@@ -3,7 +3,7 @@
 Keys (SI units): waypoints (list of [x, y], the first is the start), segment_duration_s (number or
 list), controller (multi | ctc); optional: name, epsilon, gains {ctc_kp, ctc_kd, vc_kp, vc_kd},
 hold_s (rest at the last waypoint), control_period_s, substeps, backend (pinocchio | kkt, default
-fivebar_sim.dynamics.DEFAULT_BACKEND),
+fivebar_sim.backends.DEFAULT_BACKEND),
 parameters (path of a parameter YAML, default the nominal file), plant (nested parameter overrides of
 the plant truth, e.g. {sensors: {joint_position_noise_std_rad: 1e-5}}), model_error {mass_scale,
 inertia_scale, friction_scale} (the controller's model vs. the plant), seed (sensor noise),
@@ -30,7 +30,7 @@ from typing import Any, Mapping
 from fivebar_msgs_py import rules
 from fivebar_msgs_py.rules import RuleError
 from fivebar_msgs_py.yamlfile import YamlInputError, parse_yaml, read_yaml_file
-from fivebar_sim.dynamics import BACKENDS, DEFAULT_BACKEND
+from fivebar_sim.backends import BACKEND_NAMES, DEFAULT_BACKEND
 from fivebar_sim.loop import PIPELINE_PERIODS
 from fivebar_sim.parameters import SENSING_MODES, FiveBarParameters, ParameterError, load_parameters
 
@@ -221,7 +221,7 @@ def scenario_from_mapping(data: Mapping[str, Any], name: str = "scenario", base_
     if not isinstance(name, str) or not 0 < len(name) <= MAX_NAME_LENGTH:
         raise ScenarioError(f"name: expected a string of 1 to {MAX_NAME_LENGTH} characters, got {name!r:.80}")
     controller = _choice(data["controller"], "controller", CONTROLLERS)
-    backend = _choice(data.get("backend", DEFAULT_BACKEND), "backend", BACKENDS)
+    backend = _choice(data.get("backend", DEFAULT_BACKEND), "backend", BACKEND_NAMES)
 
     defaults = ControlGains()
     gains_in = _mapping(data.get("gains"), "gains", "{ctc_kp, ctc_kd, vc_kp, vc_kd}")

@@ -5,8 +5,8 @@ A node process that dies is restarted after a back-off (``backoff_s`` doubling p
 that no participant of the run had (fivebar_msgs_py.dds.participant: with the dead node's ID, which
 Fast DDS hands out again, a node restarted after a SIGKILL was often matched but received nothing);
 meanwhile the plant goes on and its watchdog brings the torque to zero. With ``warm_spares`` each
-restartable node has a spare process that has done its imports (~1 s of CPU) and waits
-(:func:`wait_if_spare`): a restart activates it, and its imports (~1 s of CPU, which a real-time cell
+restartable node has a spare process that has done its imports (~0.65 s of CPU for a controller) and waits
+(:func:`wait_if_spare`): a restart activates it, and its imports (which a real-time cell
 across processes, both cores at SCHED_FIFO, leaves a process at normal priority little of) are off the
 restart's path (docs/realtime.md: the recovery there still took 6-24 s, with or without). A node that may not be restarted (the plant: a new one would restart the
 physics; the recorder: a new one would refuse the existing bag) or that has used up its restarts ends

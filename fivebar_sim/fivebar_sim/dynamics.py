@@ -27,6 +27,7 @@ import numpy as np
 import pinocchio as pin
 
 from . import kkt_kernels
+from .backends import DEFAULT_BACKEND
 from .kinematics import FiveBarKinematics
 from .parameters import FiveBarParameters
 
@@ -228,10 +229,8 @@ def _floats(y) -> tuple:
     return tuple(float(v) for v in y)
 
 
+#: Every formulation by its name (backends.BACKEND_NAMES, the names a scenario may give).
 BACKENDS = {PinocchioFiveBar.name: PinocchioFiveBar, RedundantKKTFiveBar.name: RedundantKKTFiveBar}
-#: The plant's formulation when none is named: the closed-form KKT (same physics as Pinocchio, see the
-#: module docstring; about twice the headless speed).
-DEFAULT_BACKEND = RedundantKKTFiveBar.name
 
 
 def make_dynamics(params: FiveBarParameters, backend: str = DEFAULT_BACKEND) -> FiveBarDynamicsBase:

@@ -13,7 +13,7 @@ import math
 import numpy as np
 from fivebar_msgs_py.rules import Rule
 
-from .plant import CommandError, validate_torque_command
+from .command import CommandError, validate_torque_command
 
 MODES = ("lockstep", "realtime")
 #: Pipeline depth d: the command answering sample k is applied from tick k + d (delay of d - 1 periods).
