@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 
 from bag_synthetic import write_record_bag
+from fivebar_control.bag import analyze as analyze_module
 from fivebar_control.bag import cli
+from fivebar_control.bag import figures as figures_module
 from fivebar_control.bag.mcapio import OP_CHUNK, OP_FOOTER
 from fivebar_control.bag.reader import BagError, read_bag
 from fivebar_control.headless import simulate
@@ -98,19 +100,45 @@ def test_a_complete_bag_has_no_damage(original):
     assert r.complete and not r.damaged and r.problems() == []
 
 
-def test_every_mutation_is_reported_or_harmless_never_a_traceback(original, capsys):
+def _content(bag) -> str:
+    """What the figures of a bag are drawn from: every topic's messages (times, values, rejects) and the
+    metadata records."""
+    return repr([bag.metadata] + [(t, v.count, v.rejected, v.log_time.tobytes(), v.info,
+                                   [(f, np.asarray(a).tobytes()) for f, a in sorted(v.fields.items())],
+                                   [repr(m) for m in v.messages]) for t, v in sorted(bag.topics.items())])
+
+
+def _figure_closed_unsaved(fig, out, name: str) -> str:
+    """figures._save without the layout and the raster (which dominate compare's time): the figure was
+    built from the bags' arrays all the same."""
+    figures_module._plt().close(fig)
+    return name
+
+
+def test_every_mutation_is_reported_or_harmless_never_a_traceback(original, capsys, monkeypatch):
     d, path, reference = original
     data = path.read_bytes()
     mutations = corpus(data)
     assert len(mutations) > 40
     reported = {"chunk": 0, "trailing": 0, "cut": 0}
+    saved_content = set()      # a bag read to the same messages as one already drawn draws the same figures
     for name, (mutated, expect) in mutations.items():
         bad = d / f"{name}.mcap"
         bad.write_bytes(mutated)
-        capsys.readouterr()
-        codes = [cli.main(["bag", "info", str(bad)]), cli.main(["analyze", str(bad), "--out", str(d / f"{name}_a")]),
-                 cli.main(["compare", str(path), str(bad), "--out", str(d / f"{name}_c")]),
-                 cli.main(["bag", "recover", str(bad), str(d / f"{name}_r.mcap")])]
+        try:
+            content = _content(read_bag(bad))
+        except BagError:
+            content = None
+        with monkeypatch.context() as m:
+            if content in saved_content:      # the same figures as a bag drawn before: not drawn again
+                m.setattr(analyze_module, "figures", lambda *args: [])
+                m.setattr(analyze_module, "_save", _figure_closed_unsaved)
+            saved_content.add(content)
+            capsys.readouterr()
+            codes = [cli.main(["bag", "info", str(bad)]),
+                     cli.main(["analyze", str(bad), "--out", str(d / f"{name}_a")]),
+                     cli.main(["compare", str(path), str(bad), "--out", str(d / f"{name}_c")]),
+                     cli.main(["bag", "recover", str(bad), str(d / f"{name}_r.mcap")])]
         out = capsys.readouterr()
         assert set(codes) <= {0, 2}, (name, codes, out.err)
         assert "Traceback" not in out.err, (name, out.err)
