@@ -120,7 +120,8 @@ def zero_torque_runs(applied: np.ndarray) -> list[tuple[int, int]]:
 # bags, the restarted CTC answered 1.3-4.3 s after the kill, and the plant itself lagged for ~20 s after
 # it (Fast DDS's participant lease: the dead CTC's readers stay matched that long; a shorter lease
 # deadlocks Fast DDS 2.14 at a run's end, docs/realtime.md). Later that day 4 of 5 passed; the fifth
-# saturated 9 periods (summary's saturated_periods), none of them in the catch-up after the fault. The
+# counted 9 saturated periods (summary's saturated_periods): commands over the limit while the watchdog
+# held the torque at zero (none applied), 12.5 s into a run that had 4 s of zero torque after the kill. The
 # stalled supervisor (SIGSTOP, no death) recovers.
 KILLED_CTC_RECOVERY = pytest.mark.xfail(reason="killed CTC across processes in real time: CPU-bound layout, "
                                         "Fast DDS stalls in some runs (open, issue 9)", strict=False)
