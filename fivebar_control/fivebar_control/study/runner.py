@@ -58,7 +58,7 @@ def simulate_inputs(study: Study, inputs: dict) -> dict:
     """Build and run one scenario from its inputs; the row's outcome part (never raises)."""
     from ..headless import simulate
     from ..supervisor import NoFiniteCommandError
-    from fivebar_sim.plant import CommandError
+    from fivebar_sim.command import CommandError
 
     try:
         scenario = study.build(inputs)
