@@ -123,12 +123,13 @@ def zero_torque_runs(applied: np.ndarray) -> list[tuple[int, int]]:
 # counted 9 saturated periods (summary's saturated_periods): commands over the limit while the watchdog
 # held the torque at zero (none applied), 12.5 s into a run that had 4 s of zero torque after the kill. The
 # stalled supervisor (SIGSTOP, no death) recovers.
-KILLED_CTC_RECOVERY = pytest.mark.xfail(reason="killed CTC across processes in real time: CPU-bound layout, "
-                                        "Fast DDS stalls in some runs (open, issue 9)", strict=False)
+# So for the killed CTC the watchdog's part (zero torque exactly at its bound after the last on-time answer,
+# the command held until then, one restart) must hold, and the recovery's part (torque back, a catch-up
+# inside the limit, no saturated period, a recovery counted) is an expected failure when it fails.
+KILLED_CTC_RECOVERY = "killed CTC across processes in real time: the recovery after the restart (open, issue 9)"
 
 
-@pytest.mark.parametrize("fault_kind", [pytest.param("kill-ctc", marks=KILLED_CTC_RECOVERY),
-                                        "stall-supervisor-200ms"])
+@pytest.mark.parametrize("fault_kind", ["kill-ctc", "stall-supervisor-200ms"])
 def test_faults_realtime_watchdog_zeroes_the_torque_and_the_cell_recovers(tmp_path, fault_kind):
     def fault():
         if fault_kind == "kill-ctc":
@@ -167,15 +168,20 @@ def test_faults_realtime_watchdog_zeroes_the_torque_and_the_cell_recovers(tmp_pa
         assert np.all(record.applied_torque[held] != 0.0), "the last command was not held until the fault"
         checked += 1
     assert checked, f"no zero-torque run after the fault is in the plant's fault log {log}"
-    # the controllers came back and the catch-up stayed inside the torque limit
-    assert last < len(record) - 10 and np.any(record.applied_torque[last + 1:] != 0.0)
-    limit = np.array(load_scenario(str(tmp_path / "faults.yaml")).plant_params.torque_limit_Nm)
-    print(f"largest catch-up command {np.abs(record.command[last + 1:]).max(axis=0)} N m (limit {limit})")
-    assert np.all(np.abs(record.command[last + 1:]) < limit), "the catch-up saturated"
-    assert run.summary["saturated_periods"] == 0
-    restarts = run.summary["supervision"]["restarts"]
-    assert restarts == ({"ctc_controller": 1} if fault_kind == "kill-ctc" else {})
-    assert run.summary["loop"]["watchdog_faults"] >= 1 and run.summary["loop"]["watchdog_recoveries"] >= 1
+    assert run.summary["supervision"]["restarts"] == ({"ctc_controller": 1} if fault_kind == "kill-ctc" else {})
+    assert run.summary["loop"]["watchdog_faults"] >= 1
+    try:
+        # the controllers came back and the catch-up stayed inside the torque limit
+        assert last < len(record) - 10 and np.any(record.applied_torque[last + 1:] != 0.0), "no torque after the fault"
+        limit = np.array(load_scenario(str(tmp_path / "faults.yaml")).plant_params.torque_limit_Nm)
+        print(f"largest catch-up command {np.abs(record.command[last + 1:]).max(axis=0)} N m (limit {limit})")
+        assert np.all(np.abs(record.command[last + 1:]) < limit), "the catch-up saturated"
+        assert run.summary["saturated_periods"] == 0, f"{run.summary['saturated_periods']} saturated periods"
+        assert run.summary["loop"]["watchdog_recoveries"] >= 1, "no watchdog recovery"
+    except AssertionError as exc:
+        if fault_kind == "kill-ctc":
+            pytest.xfail(f"{KILLED_CTC_RECOVERY}: {exc}")     # (a no-op under --runxfail: then it fails)
+        raise
 
 
 def test_faults_lockstep_killed_controller_is_restarted_and_the_run_succeeds(tmp_path):
