@@ -9,10 +9,11 @@ import pytest
 
 from fivebar_control.scenario import scenario_from_mapping
 from fivebar_sim.backends import BACKEND_NAMES, DEFAULT_BACKEND
+from fivebar_sim.command import CommandError
 from fivebar_sim.dynamics import BACKENDS, FiveBarDynamicsBase, PinocchioFiveBar, RedundantKKTFiveBar, make_dynamics, rk4_step
 from fivebar_sim.kinematics import assembly_mode, smallest_singular_direction
 from fivebar_sim.parameters import FiveBarParameters, ParameterError, load_parameters
-from fivebar_sim.plant import CommandError, FiveBarPlant
+from fivebar_sim.plant import FiveBarPlant
 
 PARAMS = load_parameters()
 FRICTIONLESS = PARAMS.without_friction()

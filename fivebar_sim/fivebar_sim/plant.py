@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from .command import CommandError, validate_torque_command  # noqa: F401 - CommandError: what step() raises
+from .command import validate_torque_command
 from .dynamics import DEFAULT_BACKEND, make_dynamics
 from .kinematics import assembly_mode, wrap_angle
 from .parameters import FiveBarParameters
