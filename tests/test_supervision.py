@@ -114,6 +114,37 @@ def test_supervision_removes_the_shared_memory_files_a_killed_node_leaves(tmp_pa
         procs.stop()
 
 
+def test_supervision_announces_a_killed_nodes_participant_gone_to_its_peers():
+    """A node that recorded its DDS participant and is then SIGKILLed: the supervisor sends its SPDP
+    dispose to the discovery port of every participant ID of the domain (here one port, held by this
+    test in place of a peer) and counts it; a node that recorded nothing gets none."""
+    import socket
+    from fivebar_msgs_py.dds.dispose import RECORDS_VARIABLE, spdp_dispose
+    from fivebar_msgs_py.dds.participant import metatraffic_unicast_port
+    domain, prefix = 98, bytes(range(20, 32))
+    node = [sys.executable, "-c", "import os, signal; "
+            "from fivebar_msgs_py.dds.dispose import write_participant_record; "
+            f"write_participant_record(bytes.fromhex({prefix.hex()!r})); os.kill(os.getpid(), signal.SIGKILL)"]
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as peer:
+        peer.bind(("127.0.0.1", metatraffic_unicast_port(domain, 7)))
+        peer.settimeout(10.0)
+        reports = []
+        for command in (node, DIES):
+            procs = ProcessSupervisor({"node": command}, env={"ROS_DOMAIN_ID": str(domain)}, restartable=("node",),
+                                      max_restarts=0, log=lambda text: None)
+            procs.start()
+            try:
+                assert RECORDS_VARIABLE in procs.env
+                with pytest.raises(NodeFailure):
+                    poll_until(procs, lambda: False, timeout_s=10.0)
+            finally:
+                procs.stop()
+            reports.append(procs.report()["dds_participants_disposed"])
+            assert procs._records is None                   # the records' directory removed at the stop
+        assert peer.recv(4096) == spdp_dispose(prefix)
+    assert reports == [1, 0]
+
+
 def test_supervision_a_restart_activates_a_warm_spare_that_has_done_its_imports(tmp_path):
     """warm_spares: beside each restartable node a spare process imports the node's module and waits; a
     restart activates it (no import on the restart's path: measured, a real-time cell across processes

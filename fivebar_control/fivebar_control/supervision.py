@@ -4,12 +4,15 @@ A node process that dies is restarted after a back-off (``backoff_s`` doubling p
 ``max_restarts`` per node) when it is one of the ``restartable`` nodes, with a Fast DDS participant ID
 that no participant of the run had (fivebar_msgs_py.dds.participant: with the dead node's ID, which
 Fast DDS hands out again, a node restarted after a SIGKILL was often matched but received nothing);
-meanwhile the plant goes on and its watchdog brings the torque to zero. With ``warm_spares`` each
-restartable node has a spare process that has done its imports (~0.65 s of CPU for a controller) and waits
-(:func:`wait_if_spare`): a restart activates it, and its imports (which a real-time cell
-across processes, both cores at SCHED_FIFO, leaves a process at normal priority little of) are off the
-restart's path (docs/realtime.md: the recovery there still took 6-24 s, with or without). A node that may not be restarted (the plant: a new one would restart the
-physics; the recorder: a new one would refuse the existing bag) or that has used up its restarts ends
+meanwhile the plant goes on and its watchdog brings the torque to zero. A dead node's DDS participant
+is announced gone to its peers at once (its SPDP dispose, sent on its behalf: fivebar_msgs_py.dds.dispose;
+otherwise they keep it for the 20 s lease, every write to it re-creating its shared-memory port). With
+``warm_spares`` each restartable node has a spare process that has done its imports (~0.65 s of CPU for
+a controller) and waits (:func:`wait_if_spare`): a restart activates it, and its imports (which a
+real-time cell across processes, both cores at SCHED_FIFO, leaves a process at normal priority little
+of) are off the restart's path (docs/realtime.md: the recovery there still took 6-24 s, with or
+without). A node that may not be restarted (the plant: a new one would restart the physics; the
+recorder: a new one would refuse the existing bag) or that has used up its restarts ends
 the run with :class:`NodeFailure`.
 
 Signals: every child starts with SIGINT and SIGTERM ignored, so a signal that arrives while it is still
@@ -42,6 +45,7 @@ from pathlib import Path
 from typing import Callable
 
 from fivebar_msgs_py.dds import PROFILE_VARIABLES
+from fivebar_msgs_py.dds.dispose import RECORDS_VARIABLE, send_spdp_dispose, take_participant_record
 from fivebar_msgs_py.dds.participant import fresh_participant_id, profile_with_participant_id
 from fivebar_msgs_py.dds.shm import remove_zombie_segments
 from fivebar_msgs_py.realtime import CELL_PID_VARIABLE
@@ -118,10 +122,14 @@ class ProcessSupervisor:
         self._handed_out: set[int] = set()          # every fresh participant ID given
         self._profiles: Path | None = None          # their Fast DDS profiles (a temporary directory)
         self._spares: dict[str, tuple[subprocess.Popen, int]] = {}   # node -> (waiting spare, its ID)
+        self._records: Path | None = None           # where each node records its DDS participant
+        self.participants_disposed = 0
 
     def start(self) -> None:
         self._t0 = time.monotonic()
         self._remove_zombie_shm()                   # what killed participants of earlier runs left
+        self._records = Path(tempfile.mkdtemp(prefix="fivebar-participants-"))
+        self.env[RECORDS_VARIABLE] = str(self._records)
         for name in self.commands:
             self._spawn(name)
         if self.warm_spares:
@@ -136,6 +144,19 @@ class ProcessSupervisor:
         self.shm_segments_removed += result.segments_removed
         if result.segments_removed:
             self.log(str(result))
+
+    def _dispose_participant(self, name: str, proc: subprocess.Popen) -> None:
+        """Tell every participant on this machine's domain that the dead process's participant is gone
+        (its SPDP dispose, sent on its behalf: fivebar_msgs_py.dds.dispose), so that its peers drop its
+        readers now and not after the 20 s lease, during which each write to them re-creates their
+        shared-memory port. Nothing when it recorded no participant (it died before rclpy started)."""
+        prefix = take_participant_record(self._records, proc.pid) if self._records is not None else None
+        if prefix is None:
+            return
+        send_spdp_dispose(prefix, int(self.env.get("ROS_DOMAIN_ID") or 0))
+        self.participants_disposed += 1
+        self.log(f"node {name} gone (code {proc.returncode}): its DDS participant {prefix.hex()} "
+                 "announced gone to its peers")
 
     def _spawn(self, name: str) -> None:
         self.procs[name] = subprocess.Popen(self.commands[name], env=self.env)
@@ -184,6 +205,7 @@ class ProcessSupervisor:
             if name in self._due or proc.poll() is None:
                 continue
             self.exits.append(NodeExit(name, now - self._t0, proc.returncode))
+            self._dispose_participant(name, proc)
             if proc.returncode < 0:         # killed by a signal: its shared-memory files stay behind
                 self._remove_zombie_shm()
             if name not in self.restartable or self.restarts[name] >= self.max_restarts or \
@@ -253,11 +275,13 @@ class ProcessSupervisor:
                     self.log(f"node {n} did not stop within {grace_s} s of SIGINT: killed")
                     self.procs[n].kill()
                     self.procs[n].wait()
+                    self._dispose_participant(n, self.procs[n])
         if any(p.returncode < 0 for p in self.procs.values()):
             self._remove_zombie_shm()
-        if self._profiles is not None:
-            shutil.rmtree(self._profiles, ignore_errors=True)
-            self._profiles = None
+        for directory in (self._profiles, self._records):
+            if directory is not None:
+                shutil.rmtree(directory, ignore_errors=True)
+        self._profiles = self._records = None
 
     def report(self) -> dict:
         """Restarts per node and every unplanned exit, with the time each node was down [s]."""
@@ -266,4 +290,5 @@ class ProcessSupervisor:
             down[e.node] = down.get(e.node, 0.0) + (e.restarted_after_s or 0.0)
         return {"restarts": {n: k for n, k in self.restarts.items() if k},
                 "node_exits": [dataclasses.asdict(e) for e in self.exits],
-                "node_downtime_s": down, "dds_shm_zombie_segments_removed": self.shm_segments_removed}
+                "node_downtime_s": down, "dds_shm_zombie_segments_removed": self.shm_segments_removed,
+                "dds_participants_disposed": self.participants_disposed}

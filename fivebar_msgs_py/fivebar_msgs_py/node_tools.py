@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import signal
 import sys
 import threading
@@ -26,6 +27,7 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import Subscription
 
 from . import layout, qos
+from .dds.dispose import RECORDS_VARIABLE, guid_prefix_of, write_participant_record
 from .intra_process import BusSubscription, bus_for, bus_of
 from .realtime import MAX_PRIORITY, SchedulingError, apply_scheduling, cell_gone, request_from_ros_args
 from .rules import Rule
@@ -388,6 +390,25 @@ def spin_until(executor, context, done: Callable[[], bool] = lambda: False, time
             bus.deliver()
 
 
+def record_participant(node: Node) -> None:
+    """Record the process's DDS participant (its GUID prefix, from the node's own endpoints) for the
+    supervisor that started it, which announces it gone if the process dies (fivebar_msgs_py.dds.dispose).
+    Nothing when no supervisor asked (:data:`RECORDS_VARIABLE` unset); a warning when it cannot be done."""
+    if not os.environ.get(RECORDS_VARIABLE):
+        return
+    gids = [info.endpoint_gid for topic in ("/parameter_events", "/rosout")
+            for info in node.get_publishers_info_by_topic(topic)
+            if info.node_name == node.get_name() and info.node_namespace == node.get_namespace()]
+    prefix = guid_prefix_of(gids)
+    try:
+        if prefix is None:
+            raise OSError("the node has no endpoint of its own in the graph")
+        write_participant_record(prefix)
+    except OSError as exc:
+        print(f"{node.get_name()}: cannot record its DDS participant for the cell ({exc}); if this process "
+              "is killed its peers keep it for the participant lease", file=sys.stderr)
+
+
 def run_nodes(factories: Iterable[Callable[[], Node]], args: list[str] | None = None,
               executor: str = "events", until: Callable[[list[Node]], bool] | None = None) -> int:
     """Console-script main: init, build the nodes, spin until SIGINT/SIGTERM (once or twice, to the
@@ -410,6 +431,7 @@ def run_nodes(factories: Iterable[Callable[[], Node]], args: list[str] | None = 
         nodes = []
         try:
             nodes = [f() for f in factories]
+            record_participant(nodes[0])        # every node of a process shares its participant
             for n in nodes:
                 declare_parameters(n, [s for s in REALTIME_PARAMETERS if not n.has_parameter(s.name)])
             ex = make_executor(executor, context)

@@ -14,7 +14,9 @@
      long, and the per-node plant lagged for those 20 s after a killed controller; a 2 s lease ended that,
      but every process then checks each peer's lease ten times as often, and Fast DDS 2.14 deadlocks when
      that check meets a receive thread removing a leaving peer's endpoints (eProsima/Fast-DDS#6502, open):
-     a cell's monitor hung so at the end of a run, 1 in about 13 per-node runs (docs/realtime.md). -->
+     a cell's monitor hung so at the end of a run, 1 in about 13 per-node runs (docs/realtime.md). The
+     cell's supervisor ends it instead: it sends a dead node's SPDP dispose on its behalf, and the peers
+     drop it at once (fivebar_msgs_py/dds/dispose.py). -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
     <transport_descriptors>
