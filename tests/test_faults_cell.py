@@ -122,7 +122,11 @@ def zero_torque_runs(applied: np.ndarray) -> list[tuple[int, int]]:
 # deadlocks Fast DDS 2.14 at a run's end, docs/realtime.md). Later that day 4 of 5 passed; the fifth
 # counted 9 saturated periods (summary's saturated_periods): commands over the limit while the watchdog
 # held the torque at zero (none applied), 12.5 s into a run that had 4 s of zero torque after the kill. The
-# stalled supervisor (SIGSTOP, no death) recovers.
+# stalled supervisor (SIGSTOP, no death) recovers. The lag was Fast DDS's shared-memory path to the dead
+# CTC's ports (each write re-created them until the lease ran out: bench/dds_dead_reader.py); the
+# supervisor now sends the dead participant's dispose for it (fivebar_msgs_py.dds.dispose), and 5 of 5
+# runs passed whole that evening (4 with --runxfail, 1 in the suite), the plant publishing 900-999 samples
+# a second after the kill in the one run of a good minute.
 # So for the killed CTC the watchdog's part (zero torque exactly at its bound after the last on-time answer,
 # the command held until then, one restart) must hold, and the recovery's part (torque back, a catch-up
 # inside the limit, no saturated period, a recovery counted) is an expected failure when it fails.
