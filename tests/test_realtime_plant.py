@@ -83,6 +83,27 @@ def test_a_second_publisher_on_command_is_a_fault_and_its_commands_are_not_appli
         assert any("intruder" in m for m in intruder.messages)
 
 
+def test_an_intruder_that_joins_mid_run_is_a_fault_while_the_graph_is_not_asked_on_every_command():
+    """The plant asks the graph who publishes on `command` when DDS's matched count differs from its last
+    check, not on every command (21 us each): with one source the graph's count is asked a few times in
+    hundreds of commands; a publisher matched mid-run is still found and its commands are not applied."""
+    with graph() as g:
+        plant = realtime_plant(g, command_source="supervisor")
+        asked = []
+        count = plant.count_publishers
+        plant.count_publishers = lambda topic: asked.append(topic) or count(topic)
+        Answerer(g, "supervisor")
+        assert g.spin_until(lambda: plant.scheduler.stats.n_latencies > 300, 10.0), plant.statistics()
+        commands = plant.scheduler.stats.n_latencies
+        on_commands = asked.count(layout.COMMAND)
+        assert on_commands < commands / 10, f"the graph was asked {on_commands} times in {commands} commands"
+        assert plant.scheduler.refused["foreign_publisher"] == 0
+        intruder = Answerer(g, "intruder", torque=(1.5, 1.5))
+        assert g.spin_until(lambda: plant.foreign_publishers == ["intruder"], 5.0), plant.statistics()
+        assert g.spin_until(lambda: plant.scheduler.refused["foreign_publisher"] > 20, 5.0), plant.statistics()
+        assert (1.5, 1.5) not in intruder.efforts
+
+
 def test_lockstep_dead_controller_is_reported_at_once_and_counted_by_the_watchdog():
     with graph() as g:
         plant = g.add(PlantNode, mode="lockstep", start_delay_s=0.0, min_state_subscribers=1,

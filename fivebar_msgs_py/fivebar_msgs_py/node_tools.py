@@ -21,6 +21,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -178,13 +179,17 @@ class PathLogger:
 
 
 def subscribe_serialized(node: Node, msg_type, topic: str, callback: Callable[[bytes], None],
-                         qos_profile) -> Subscription | BusSubscription:
+                         qos_profile, on_matched: Callable[[int], None] | None = None
+                         ) -> Subscription | BusSubscription:
     """``callback(cdr_bytes)`` for every sample of ``topic``: from the context's intra-process bus when it
-    carries the topic (fivebar_msgs_py.intra_process), else a raw DDS subscription."""
+    carries the topic (fivebar_msgs_py.intra_process), else a raw DDS subscription; ``on_matched(count)``
+    with the number of publishers DDS has matched, whenever it changes (DDS only)."""
     bus = bus_for(node.context, topic)
     if bus is not None:
         return bus.subscribe(node.resolve_topic_name(topic), node.get_name(), callback)
-    return node.create_subscription(msg_type, topic, callback, qos_profile, raw=True)
+    events = None if on_matched is None else \
+        SubscriptionEventCallbacks(matched=lambda info: on_matched(info.current_count))
+    return node.create_subscription(msg_type, topic, callback, qos_profile, raw=True, event_callbacks=events)
 
 
 class InputGuard:
@@ -212,15 +217,16 @@ class InputGuard:
         return sum(self.refusals.values())
 
     def subscribe(self, msg_type, topic: str, handle: Callable[[bytes], None],
-                  qos_profile) -> Subscription | BusSubscription:
+                  qos_profile, on_matched: Callable[[int], None] | None = None) -> Subscription | BusSubscription:
         """A raw subscription whose callback runs ``handle(cdr_bytes)`` under the guard; on the context's
-        intra-process bus (fivebar_msgs_py.intra_process) when it carries ``topic``."""
+        intra-process bus (fivebar_msgs_py.intra_process) when it carries ``topic``; ``on_matched`` as
+        :func:`subscribe_serialized`."""
         def callback(data: bytes) -> None:
             try:
                 handle(data)
             except Exception as exc:  # noqa: BLE001 - any input must not kill the node: refuse and count it
                 self.refuse(topic, exc)
-        return subscribe_serialized(self.node, msg_type, topic, callback, qos_profile)
+        return subscribe_serialized(self.node, msg_type, topic, callback, qos_profile, on_matched)
 
     def intra_process(self, topic: str) -> bool:
         """Whether this node takes ``topic`` from the intra-process bus (not from DDS)."""

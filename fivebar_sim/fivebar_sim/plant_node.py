@@ -139,6 +139,7 @@ class PlantNode(Node):
         self.command_source = p["command_source"]
         self.foreign_publishers: list[str] = []
         self._command_publishers = 0    # publishers on `command` at the last check
+        self._matched_command_publishers = None   # publishers DDS has matched on `command` (None: not told yet)
         self._unresolved_publishers = False     # one of them had no node name in the graph yet
         self.event_interval_ns = int(p["diagnostics_event_interval_s"] * 1e9)
         self._last_event_report_ns = -self.event_interval_ns
@@ -161,7 +162,8 @@ class PlantNode(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, layout.DIAGNOSTICS, qos.STREAM)
         self.log = PathLogger(self)
         self.inputs = InputGuard(self)
-        self.inputs.subscribe(Float64MultiArray, layout.COMMAND, self._on_command, qos.STREAM)
+        self.inputs.subscribe(Float64MultiArray, layout.COMMAND, self._on_command, qos.STREAM,
+                              on_matched=self._on_command_publishers_matched)
         # commands over DDS: a new publisher is checked at its first command; over the intra-process bus
         # no sample from outside the process arrives, and the periodic graph check finds foreign publishers
         self._check_publishers_each_command = not self.inputs.intra_process(layout.COMMAND)
@@ -348,9 +350,11 @@ class PlantNode(Node):
             raise                           # counted and reported by the input guard as well
         if not self.started or self.finished:
             return
-        if self._check_publishers_each_command and \
-                self.count_publishers(layout.COMMAND) != self._command_publishers:
-            self._check_command_publishers()        # a publisher came or went: who is it (21 us when none did)
+        if self._check_publishers_each_command and self._matched_command_publishers != self._command_publishers \
+                and self.count_publishers(layout.COMMAND) != self._command_publishers:
+            # DDS matched or lost a publisher the last check did not count: when the graph shows it too,
+            # who is it (the graph's count costs 21 us, so it is not asked on every command)
+            self._check_command_publishers()
         if self.foreign_publishers:
             reason = self.scheduler.refuse_foreign(f"{self.foreign_publishers} also publish on `command`")
         else:
@@ -364,6 +368,10 @@ class PlantNode(Node):
         self._flush_imu()                   # the answer is taken: the sample's IMU, off the critical path
         if self._diagnostics_due:
             self.publish_diagnostics()      # and the periodic diagnostics (0.3-2 ms), in the period's slack
+
+    def _on_command_publishers_matched(self, count: int) -> None:
+        """DDS matched or unmatched a publisher on `command`: the next command checks who publishes."""
+        self._matched_command_publishers = count
 
     def _watch_command_publishers(self) -> None:
         """The periodic check: the publisher count (~20 us); the names (milliseconds) only when it changed
