@@ -173,6 +173,8 @@ def test_faults_realtime_watchdog_zeroes_the_torque_and_the_cell_recovers(tmp_pa
         checked += 1
     assert checked, f"no zero-torque run after the fault is in the plant's fault log {log}"
     assert run.summary["supervision"]["restarts"] == ({"ctc_controller": 1} if fault_kind == "kill-ctc" else {})
+    # the killed CTC's DDS participant announced gone to its peers (its dispose, sent by the supervisor)
+    assert run.summary["supervision"]["dds_participants_disposed"] == (1 if fault_kind == "kill-ctc" else 0)
     assert run.summary["loop"]["watchdog_faults"] >= 1
     try:
         # the controllers came back and the catch-up stayed inside the torque limit
@@ -191,6 +193,7 @@ def test_faults_realtime_watchdog_zeroes_the_torque_and_the_cell_recovers(tmp_pa
 def test_faults_lockstep_killed_controller_is_restarted_and_the_run_succeeds(tmp_path):
     run, _ = run_with_fault(tmp_path, "lockstep", 0.6, lambda: node_process("vc_controller").send_signal(signal.SIGKILL))
     assert run.summary["supervision"]["restarts"] == {"vc_controller": 1}
+    assert run.summary["supervision"]["dds_participants_disposed"] == 1
     assert run.summary["crossings_done"] == run.summary["crossings_planned"] and run.summary["success"]
 
 
