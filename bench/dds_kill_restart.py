@@ -1,6 +1,7 @@
 """Does a subscriber restarted after SIGKILL receive again? Fast DDS alone, no cell (issue 9).
 
     .venv/bin/python bench/dds_kill_restart.py [--trials 10] [--udp-only] [--no-kill] [--clean-shm] [--fresh-id]
+        [--dispose]
 
 A publisher process sends a reliable 1 kHz stream (the cell's per-period QoS: reliable, keep last
 2000); a subscriber process receives it for 2 s and is killed with SIGKILL; a new subscriber process
@@ -31,6 +32,14 @@ shared-memory port number, into which the publisher keeps writing through the po
 dead subscriber. ``--fresh-id`` restarts the subscriber with a profile that fixes an ID nobody had
 (fivebar_msgs_py.dds.participant, what the cell's supervisor does): 8 of 8 received at once, each the
 whole 3 s of the stream (5 of 8 in the same minute with the ID reused, and those received ~1 s of it).
+
+The mechanism (2026-12-24, bench/dds_dead_reader.py): until the dead participant's lease runs out, every
+write re-creates its shared-memory port (Fast DDS drops a port without listeners before each send and
+resets a zombie one when it opens it again), racing the restarted reader that opens the same port.
+``--dispose`` announces the killed subscriber's participant gone before the restart (its SPDP dispose,
+sent for it: fivebar_msgs_py.dds.dispose, what the cell's supervisor does): with the ID reused 8 of 8
+and 8 of 8 restarted subscribers received, against 4 of 8 without it in the same minute (whose publisher's
+main thread also used 520-850 ms of CPU in each 3 s window, against 250-470 ms with the dispose).
 """
 from __future__ import annotations
 
@@ -44,6 +53,7 @@ import time
 from pathlib import Path
 
 from fivebar_msgs_py.dds import PROFILE, PROFILE_VARIABLES
+from fivebar_msgs_py.dds.dispose import RECORDS_VARIABLE, send_spdp_dispose, take_participant_record
 from fivebar_msgs_py.dds.participant import fresh_participant_id, profile_with_participant_id
 from fivebar_msgs_py.dds.shm import lock_held, remove_zombie_segments
 
@@ -64,9 +74,11 @@ SUBSCRIBER = """
 import sys, time, rclpy
 from std_msgs.msg import Float64MultiArray
 from fivebar_msgs_py import qos
+from fivebar_msgs_py.node_tools import record_participant
 rclpy.init(); node = rclpy.create_node('kill_restart_subscriber')
 count = [0]
 node.create_subscription(Float64MultiArray, 'kill_restart_stream', lambda m: count.__setitem__(0, count[0] + 1), qos.STREAM)
+record_participant(node)
 t_end = time.monotonic() + float(sys.argv[1])
 while time.monotonic() < t_end:
     rclpy.spin_once(node, timeout_sec=0.05)
@@ -120,9 +132,13 @@ def main() -> int:
                          "(segments: fivebar_msgs_py.dds.shm; ports as Fast DDS's `fastdds shm clean`)")
     ap.add_argument("--fresh-id", action="store_true",
                     help="restart the subscriber with a participant ID nobody had (the cell's supervisor does)")
+    ap.add_argument("--dispose", action="store_true",
+                    help="announce the killed subscriber's participant gone before the restart (the supervisor "
+                         "does: fivebar_msgs_py.dds.dispose)")
     args = ap.parse_args()
     env = dict(os.environ, ROS_DOMAIN_ID=os.environ.get("ROS_DOMAIN_ID", "69"))
     with tempfile.TemporaryDirectory() as tmp:
+        env[RECORDS_VARIABLE] = tmp
         if args.udp_only:
             profile = Path(tmp) / "udp_only.xml"
             profile.write_text(UDP_ONLY)
@@ -141,6 +157,9 @@ def main() -> int:
                 time.sleep(2.0)
                 victim.send_signal(signal.SIGTERM if args.no_kill else signal.SIGKILL)
                 victim.wait()
+                prefix = take_participant_record(Path(tmp), victim.pid)
+                if args.dispose and prefix is not None:
+                    send_spdp_dispose(prefix, int(env["ROS_DOMAIN_ID"]))
                 time.sleep(args.restart_delay)
                 if args.clean_shm:
                     print(f"  {remove_zombie_segments(min_age_s=0.0)}; {remove_zombie_ports()} zombie ports removed",
@@ -169,7 +188,8 @@ def main() -> int:
     mode = ("UDPv4 on 127.0.0.1 only" if args.udp_only else "LOCALHOST: shared memory + UDP") + \
         (", previous subscriber interrupted (control)" if args.no_kill else ", previous subscriber killed") + \
         (", its shared-memory files removed" if args.clean_shm else "") + \
-        (", restarted with a fresh participant ID" if args.fresh_id else "")
+        (", restarted with a fresh participant ID" if args.fresh_id else "") + \
+        (", its participant announced gone first" if args.dispose else "")
     print(f"{mode}: {received} of {args.trials} restarted subscribers received; publisher stalled in {stalls}")
     return 0
 
