@@ -124,9 +124,9 @@ def zero_torque_runs(applied: np.ndarray) -> list[tuple[int, int]]:
 # held the torque at zero (none applied), 12.5 s into a run that had 4 s of zero torque after the kill. The
 # stalled supervisor (SIGSTOP, no death) recovers. The lag was Fast DDS's shared-memory path to the dead
 # CTC's ports (each write re-created them until the lease ran out: bench/dds_dead_reader.py); the
-# supervisor now sends the dead participant's dispose for it (fivebar_msgs_py.dds.dispose), and 5 of 5
-# runs passed whole that evening (4 with --runxfail, 1 in the suite), the plant publishing 900-999 samples
-# a second after the kill in the one run of a good minute.
+# supervisor now sends the dead participant's dispose for it (fivebar_msgs_py.dds.dispose), and 10 of 10
+# runs passed whole that day (7 with --runxfail, 3 in suites), the plant publishing 900-999 samples a
+# second from the kill on in the runs of good minutes.
 # So for the killed CTC the watchdog's part (zero torque exactly at its bound after the last on-time answer,
 # the command held until then, one restart) must hold, and the recovery's part (torque back, a catch-up
 # inside the limit, no saturated period, a recovery counted) is an expected failure when it fails.
