@@ -8,7 +8,9 @@ name: fivebar-cell
 
 # A control node that dies is restarted (Docker backs off, doubling from 100 ms); meanwhile the plant's
 # watchdog zeroes the torque. Plant and recorder are not restarted: a new plant would restart the physics,
-# a new recorder would refuse the existing bag.
+# a new recorder would refuse the existing bag. Unlike `fivebar cell --processes`, nothing here sends a
+# killed node's DDS dispose for it (fivebar_msgs_py/dds/dispose.py), so its peers keep it for Fast DDS's
+# 20 s participant lease, and every write to it meanwhile re-creates its shared-memory port (docs/realtime.md).
 x-restart: &restart
   restart: on-failure:5
 
