@@ -152,6 +152,20 @@ def test_the_first_sample_waits_until_the_recorder_has_matched_the_other_nodes_t
         assert plant._recorder_matched[layout.COMMAND] >= 1
 
 
+def test_a_recorder_on_sim_time_still_reports_its_matches_before_the_first_step(tmp_path):
+    """A launched lock-step cell puts every node but the plant on /clock (use_sim_time), and /clock starts
+    with the plant's first step, which waits for the recorder's report of its matches: that report runs
+    on the steady clock (on ROS time the launched cell never started)."""
+    with graph() as g:
+        plant = g.add(PlantNode, mode="lockstep", start_delay_s=0.0, recorder_node="recorder",
+                      recorded_topics=[layout.JOINT_STATES, layout.IMU, layout.CLOCK, layout.DIAGNOSTICS,
+                                       layout.COMMAND])
+        g.node("commander").create_publisher(Float64MultiArray, layout.COMMAND, qos.STREAM)
+        g.add(Recorder, path=str(tmp_path / "r.mcap"), use_sim_time=True)
+        assert g.spin_until(lambda: plant.started, 10.0), "the plant never started: no report of its matches"
+        assert plant._recorder_matched[layout.COMMAND] >= 1
+
+
 def test_with_the_intra_process_bus_a_foreign_publisher_on_command_is_still_a_fault():
     """One-process cell (intra-process bus): the plant takes `command` from the bus only, so an outside
     publisher's commands never arrive, and the graph check still finds it and refuses every command."""

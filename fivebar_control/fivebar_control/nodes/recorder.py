@@ -53,6 +53,7 @@ import time
 
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 from fivebar_msgs_py import layout, qos, wire
@@ -176,7 +177,10 @@ class Recorder(Node):
             self._subs.append(sub)
             self.message_counts[rel] = 0
         self._pub_matches = self.create_publisher(DiagnosticArray, layout.DIAGNOSTICS, qos.STREAM)
-        self._match_timer = self.create_timer(MATCH_REPORT_PERIOD_S, self._report_matches)
+        # on the steady clock: with use_sim_time (a lock-step launch) ROS time stands still until the plant's
+        # first step, and the plant waits for this report (measured: a launched lock-step cell never started)
+        self._steady_clock = Clock(clock_type=ClockType.STEADY_TIME)
+        self._match_timer = self.create_timer(MATCH_REPORT_PERIOD_S, self._report_matches, clock=self._steady_clock)
         self._thread = threading.Thread(target=self._write_loop, name="recorder-writer", daemon=True)
         self._thread.start()
         self.get_logger().info(f"recording {len(self._subs)} topics to {self.path} (log time: {self.log_time})")
@@ -189,7 +193,8 @@ class Recorder(Node):
         started = bool(self.message_counts.get(layout.JOINT_STATES))
         if started and self._match_timer.timer_period_ns < MATCH_REPORT_RUNNING_PERIOD_S * 1e9:
             self.destroy_timer(self._match_timer)   # (a cancelled timer of the EventsExecutor kept firing)
-            self._match_timer = self.create_timer(MATCH_REPORT_RUNNING_PERIOD_S, self._report_matches)
+            self._match_timer = self.create_timer(MATCH_REPORT_RUNNING_PERIOD_S, self._report_matches,
+                                                  clock=self._steady_clock)
         matched = self.matched_publishers()
         if not started:
             # the graph's view of each matched topic's publishers now, for its channel at its first message:
