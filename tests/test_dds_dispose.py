@@ -12,8 +12,9 @@ import time
 
 import pytest
 
-from fivebar_msgs_py.dds.dispose import (RECORDS_VARIABLE, guid_prefix_of, send_spdp_dispose, spdp_dispose,
-                                         take_participant_record, write_participant_record)
+from fivebar_msgs_py.dds.dispose import (RECORDS_PREFIX, RECORDS_VARIABLE, guid_prefix_of, records_directory,
+                                         send_spdp_dispose, spdp_dispose, take_participant_record,
+                                         write_participant_record)
 
 PREFIX = bytes(range(1, 13))
 
@@ -72,6 +73,19 @@ def test_a_record_is_taken_once_and_a_bad_one_is_none(tmp_path):
     (tmp_path / "123").write_text("not hex")
     (tmp_path / "124").write_text("0102")
     assert take_participant_record(tmp_path, 123) is None and take_participant_record(tmp_path, 124) is None
+
+
+def test_a_new_records_directory_removes_those_of_supervisors_that_are_gone(tmp_path):
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()                                                     # a PID that no longer runs
+    stale = tmp_path / f"{RECORDS_PREFIX}{gone.pid}-abc"
+    alive = tmp_path / f"{RECORDS_PREFIX}{os.getpid()}-def"
+    for d in (stale, alive):
+        d.mkdir()
+        (d / "123").write_text(PREFIX.hex())
+    new = records_directory(tmp_path)
+    assert not stale.exists() and alive.exists()
+    assert new.parent == tmp_path and new.name.startswith(f"{RECORDS_PREFIX}{os.getpid()}-") and new != alive
 
 
 SUBSCRIBER = """

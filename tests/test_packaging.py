@@ -280,11 +280,16 @@ class _Shutdown(_Recorder):
     pass
 
 
+class _LogInfo(_Recorder):
+    pass
+
+
 def _stub_launch_modules(monkeypatch):
     modules = {
         "launch": {"LaunchDescription": _Recorder},
         "launch.actions": {"DeclareLaunchArgument": _DeclareLaunchArgument, "OpaqueFunction": _OpaqueFunction,
-                           "RegisterEventHandler": _RegisterEventHandler, "EmitEvent": _EmitEvent},
+                           "RegisterEventHandler": _RegisterEventHandler, "EmitEvent": _EmitEvent,
+                           "LogInfo": _LogInfo},
         "launch.event_handlers": {"OnProcessExit": _OnProcessExit},
         "launch.events": {"Shutdown": _Shutdown},
         "launch.substitutions": {"LaunchConfiguration": _LaunchConfiguration,
@@ -342,10 +347,22 @@ def test_launch_file_starts_every_node(monkeypatch, tmp_path, mode):
     # the controllers and the generator come back when they die, as in `fivebar cell --processes`
     assert {name for name, kw in started.items() if kw.get("respawn")} == set(cell.RESTARTABLE)
     # the plant's exit shuts the whole launch down
-    (handler,) = [a for a in actions if isinstance(a, _RegisterEventHandler)]
-    (on_exit,) = handler.args
-    assert isinstance(on_exit, _OnProcessExit) and on_exit.kwargs["target_action"] is nodes["plant"]
+    handlers = [a.args[0] for a in actions if isinstance(a, _RegisterEventHandler)]
+    assert all(isinstance(h, _OnProcessExit) for h in handlers) and len(handlers) == 2
+    (on_exit,) = [h for h in handlers if h.kwargs.get("target_action") is nodes["plant"]]
     assert [type(e.kwargs["event"]) for e in on_exit.kwargs["on_exit"] if isinstance(e, _EmitEvent)] == [_Shutdown]
+    # a node that dies (any node) has its DDS participant announced gone, from the record every node makes
+    # in the one directory the launch gives them all (fivebar_msgs_py.dds.dispose)
+    from fivebar_msgs_py.dds.dispose import RECORDS_VARIABLE
+    (records,) = {kw["additional_env"][RECORDS_VARIABLE] for kw in started.values()}
+    (on_death,) = [h.kwargs["on_exit"] for h in handlers if "target_action" not in h.kwargs]
+    dead, ended = Path(records) / "999001", Path(records) / "999002"
+    for record in (dead, ended):
+        record.write_text(bytes(range(12)).hex())
+    said = on_death(types.SimpleNamespace(returncode=-9, pid=999001, process_name="ctc_controller-4"), context)
+    assert isinstance(said, _LogInfo) and "announced gone" in said.kwargs["msg"] and not dead.exists()
+    assert on_death(types.SimpleNamespace(returncode=0, pid=999002, process_name="vc_controller-5"), context) is None
+    assert ended.exists()                            # a clean exit said goodbye itself
     assert started["recorder"]["parameters"][0]["path"] == str(bag)
     assert bag.parent.is_dir()
 

@@ -45,7 +45,7 @@ from pathlib import Path
 from typing import Callable
 
 from fivebar_msgs_py.dds import PROFILE_VARIABLES
-from fivebar_msgs_py.dds.dispose import RECORDS_VARIABLE, send_spdp_dispose, take_participant_record
+from fivebar_msgs_py.dds.dispose import RECORDS_VARIABLE, announce_gone, records_directory
 from fivebar_msgs_py.dds.participant import fresh_participant_id, profile_with_participant_id
 from fivebar_msgs_py.dds.shm import remove_zombie_segments
 from fivebar_msgs_py.realtime import CELL_PID_VARIABLE
@@ -128,7 +128,7 @@ class ProcessSupervisor:
     def start(self) -> None:
         self._t0 = time.monotonic()
         self._remove_zombie_shm()                   # what killed participants of earlier runs left
-        self._records = Path(tempfile.mkdtemp(prefix="fivebar-participants-"))
+        self._records = records_directory()
         self.env[RECORDS_VARIABLE] = str(self._records)
         for name in self.commands:
             self._spawn(name)
@@ -150,10 +150,11 @@ class ProcessSupervisor:
         (its SPDP dispose, sent on its behalf: fivebar_msgs_py.dds.dispose), so that its peers drop its
         readers now and not after the 20 s lease, during which each write to them re-creates their
         shared-memory port. Nothing when it recorded no participant (it died before rclpy started)."""
-        prefix = take_participant_record(self._records, proc.pid) if self._records is not None else None
+        if self._records is None:
+            return
+        prefix = announce_gone(self._records, proc.pid, int(self.env.get("ROS_DOMAIN_ID") or 0))
         if prefix is None:
             return
-        send_spdp_dispose(prefix, int(self.env.get("ROS_DOMAIN_ID") or 0))
         self.participants_disposed += 1
         self.log(f"node {name} gone (code {proc.returncode}): its DDS participant {prefix.hex()} "
                  "announced gone to its peers")

@@ -12,12 +12,20 @@ default bags/<scenario>-<controller>-<mode>.mcap under the current directory.
 mode=lockstep: the plant steps when the command for its last state arrives and publishes /clock;
 use_sim_time (default: true in lock-step, false in realtime) then puts every other node on that
 clock. The plant owns the clock, so it never takes use_sim_time itself.
+
+A node that dies is respawned (the control nodes, as `fivebar cell --processes` restarts them), and its
+DDS participant is announced gone to its peers at once, as the cell's supervisor does: every node records
+its participant at its start, and on an unplanned exit the launch sends the dead participant's SPDP
+dispose for it (fivebar_msgs_py.dds.dispose); otherwise its peers keep it for Fast DDS's 20 s lease.
 """
+import atexit
+import os
+import shutil
 from pathlib import Path
 
 import yaml
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
+from launch.actions import DeclareLaunchArgument, EmitEvent, LogInfo, OpaqueFunction, RegisterEventHandler
 from launch.event_handlers import OnProcessExit
 from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration, PythonExpression
@@ -48,6 +56,7 @@ def _cell_nodes(context, *args, **kwargs):
     and the shutdown of the launch when the plant exits."""
     from fivebar_control.cell import RESTARTABLE, default_bag_path, node_parameters
     from fivebar_control.scenario import load_scenario
+    from fivebar_msgs_py.dds.dispose import RECORDS_VARIABLE, announce_gone, records_directory
 
     mode = LaunchConfiguration("mode").perform(context)
     scenario = load_scenario(LaunchConfiguration("scenario").perform(context))
@@ -60,6 +69,19 @@ def _cell_nodes(context, *args, **kwargs):
     namespace = LaunchConfiguration("namespace").perform(context)
 
     params = node_parameters(scenario, mode, bag_path, processes=True)
+    records = records_directory()       # where each node records its DDS participant
+    atexit.register(shutil.rmtree, records, True)
+    domain_id = int(os.environ.get("ROS_DOMAIN_ID") or 0)
+
+    def dispose_if_died(event, context):
+        """A node process ended other than by a clean exit: its participant announced gone to its peers."""
+        if event.returncode == 0:
+            return None
+        prefix = announce_gone(records, event.pid, domain_id)
+        if prefix is None:
+            return None
+        return LogInfo(msg=f"{event.process_name} gone (code {event.returncode}): its DDS participant "
+                           f"{prefix.hex()} announced gone to its peers")
     nodes = []
     for package, executable, name in NODES:
         values = dict(params[name])
@@ -70,10 +92,13 @@ def _cell_nodes(context, *args, **kwargs):
         respawn = {"respawn": True, "respawn_delay": RESPAWN_DELAY_S, "respawn_max_retries": RESPAWN_MAX_RETRIES} \
             if name in RESTARTABLE else {}
         nodes.append(Node(package=package, executable=executable, name=name, namespace=namespace,
-                          parameters=[values], output="screen", emulate_tty=True, **respawn))
+                          parameters=[values], output="screen", emulate_tty=True,
+                          additional_env={RECORDS_VARIABLE: str(records)}, **respawn))
     plant = nodes[[n for _, _, n in NODES].index("plant")]
-    return nodes + [RegisterEventHandler(OnProcessExit(
-        target_action=plant, on_exit=[EmitEvent(event=Shutdown(reason="the plant finished the scenario"))]))]
+    return nodes + [RegisterEventHandler(OnProcessExit(on_exit=dispose_if_died)),
+                    RegisterEventHandler(OnProcessExit(
+                        target_action=plant,
+                        on_exit=[EmitEvent(event=Shutdown(reason="the plant finished the scenario"))]))]
 
 
 def generate_launch_description() -> LaunchDescription:

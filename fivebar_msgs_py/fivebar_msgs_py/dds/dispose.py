@@ -27,8 +27,10 @@ participant's GUID as key 8.5.3 and 9.6.2.1, PID_KEY_HASH / PID_STATUS_INFO 9.6.
 from __future__ import annotations
 
 import os
+import shutil
 import socket
 import struct
+import tempfile
 from pathlib import Path
 from typing import Iterable
 
@@ -38,6 +40,8 @@ from fivebar_msgs_py.dds.participant import PROBED_PARTICIPANT_IDS, metatraffic_
 #: named by the process's PID, holding the 12-byte GUID prefix as hex).
 RECORDS_VARIABLE = "FIVEBAR_DDS_PARTICIPANT_RECORDS"
 GUID_PREFIX_BYTES = 12
+#: Name prefix of a directory of records (then the supervising process's PID and a unique part).
+RECORDS_PREFIX = "fivebar-participants-"
 
 _PROTOCOL_VERSION = bytes([2, 3])
 _VENDOR_EPROSIMA = bytes([0x01, 0x0F])
@@ -116,6 +120,18 @@ def write_participant_record(guid_prefix: bytes, env: dict[str, str] | None = No
     return path
 
 
+def records_directory(parent: Path | None = None) -> Path:
+    """A new directory of records for this (supervising) process, in ``parent`` (default: the temporary
+    directory), after removing those of supervising processes that are gone (killed before they could
+    remove theirs)."""
+    parent = Path(parent or tempfile.gettempdir())
+    for path in parent.glob(f"{RECORDS_PREFIX}*-*"):
+        pid = path.name[len(RECORDS_PREFIX):].split("-", 1)[0]
+        if pid.isdigit() and not Path(f"/proc/{pid}").exists():
+            shutil.rmtree(path, ignore_errors=True)
+    return Path(tempfile.mkdtemp(prefix=f"{RECORDS_PREFIX}{os.getpid()}-", dir=parent))
+
+
 def take_participant_record(directory: Path, pid: int) -> bytes | None:
     """The GUID prefix that process ``pid`` recorded in ``directory``, the record removed; None when it
     recorded none (it died before its participant existed) or the record is not a prefix."""
@@ -127,3 +143,14 @@ def take_participant_record(directory: Path, pid: int) -> bytes | None:
     except (OSError, ValueError):
         return None
     return prefix if len(prefix) == GUID_PREFIX_BYTES else None
+
+
+def announce_gone(directory: Path, pid: int, domain_id: int) -> bytes | None:
+    """After process ``pid`` has died: send the dispose of the participant it recorded in ``directory``
+    to every participant of ``domain_id`` on this machine (the record removed). Returns its GUID prefix,
+    or None when it recorded none. What a supervisor of node processes calls (fivebar_control.supervision,
+    the launch file)."""
+    prefix = take_participant_record(directory, pid)
+    if prefix is not None:
+        send_spdp_dispose(prefix, domain_id)
+    return prefix
