@@ -21,7 +21,7 @@ fresh participant ID below).
 ``--clean-shm`` (the killed subscriber's segment and port files removed before the restart): 4 of 8, no
 better: the files left behind are not what loses the restarted reader (the cell removes the segments,
 they hold tmpfs memory: fivebar_msgs_py.dds.shm). So the shared-memory transport right after a SIGKILLed participant is what loses the restarted reader: the killed-CTC recovery
-of the per-node cell (tests/test_faults_cell.py, xfail), where the restarted controller is matched but
+of the per-node cell (tests/test_faults_cell.py, then an expected failure), where the restarted controller is matched but
 gets no samples, and where once a surviving writer (the plant) blocked for good inside Fast DDS
 (DataWriterHistory::remove_min_change waiting on the flow controller's mutex). Upstream:
 eProsima/Fast-DDS issues 5053 and 5469, PR 4728 (zombie shared-memory ports).

@@ -107,30 +107,17 @@ def zero_torque_runs(applied: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(edges[::2], edges[1::2] - 1))
 
 
-# Known and open (issue 9): after a SIGKILL, a CTC restarted with the dead one's Fast DDS participant ID
-# (Fast DDS's choice) was matched but often received nothing (its shared-memory port number was the dead
-# one's; bench/dds_kill_restart.py: 5 of 8 received, 8 of 8 with a fresh ID, which the supervisor now
-# gives every restart), and a restart activates a warm spare that has done its imports. In this CPU-bound
-# layout (both cores at SCHED_FIFO) the CTC still answered 6-24 s after the kill, and some runs fail: the
-# whole graph silent for seconds, the plant blocked inside Fast DDS (it did not stop on SIGINT), a timeout
-# (1 of 9 runs with fresh IDs and spares). With Fast DDS's sender thread at SCHED_OTHER as well (the cell's
-# profile), 15 of 17 runs passed; in the failed run examined, the restarted CTC never answered (zero torque
-# from the fault to the run's end; the fault-log check failed first, on the floored sample index since
-# rounded: sample_index). 2026-12-24: 11 of 11 passed (6 unpinned, 5 with the CPU split); read from the
-# bags, the restarted CTC answered 1.3-4.3 s after the kill, and the plant itself lagged for ~20 s after
-# it (Fast DDS's participant lease: the dead CTC's readers stay matched that long; a shorter lease
-# deadlocks Fast DDS 2.14 at a run's end, docs/realtime.md). Later that day 4 of 5 passed; the fifth
-# counted 9 saturated periods (summary's saturated_periods): commands over the limit while the watchdog
-# held the torque at zero (none applied), 12.5 s into a run that had 4 s of zero torque after the kill. The
-# stalled supervisor (SIGSTOP, no death) recovers. The lag was Fast DDS's shared-memory path to the dead
-# CTC's ports (each write re-created them until the lease ran out: bench/dds_dead_reader.py); the
-# supervisor now sends the dead participant's dispose for it (fivebar_msgs_py.dds.dispose), and 10 of 10
-# runs passed whole that day (7 with --runxfail, 3 in suites), the plant publishing 900-999 samples a
-# second from the kill on in the runs of good minutes.
-# So for the killed CTC the watchdog's part (zero torque exactly at its bound after the last on-time answer,
-# the command held until then, one restart) must hold, and the recovery's part (torque back, a catch-up
-# inside the limit, no saturated period, a recovery counted) is an expected failure when it fails.
-KILLED_CTC_RECOVERY = "killed CTC across processes in real time: the recovery after the restart (open, issue 9)"
+# The killed CTC across processes in real time, how it went (issue 9). A CTC restarted after a SIGKILL with the
+# dead one's Fast DDS participant ID (Fast DDS's choice) was matched but often received nothing, so the
+# supervisor gives every restart a fresh ID, and a restart activates a warm spare that has done its
+# imports. The recovery still failed in some runs (15 of 17 passed, later 4 of 5: the restarted CTC never
+# answered, a graph silent for seconds, 9 saturated periods while the watchdog held the torque at zero),
+# and read from the bags the plant lagged for ~20 s after every kill: Fast DDS's shared-memory path to the
+# dead CTC's ports, each write re-creating them until the participant lease ran out
+# (bench/dds_dead_reader.py). Since the supervisor sends the dead participant's dispose for it
+# (fivebar_msgs_py.dds.dispose), 15 of 15 runs passed whole on 2026-12-24 (the recovery's part then an
+# expected failure, run with --runxfail in 10 of them), the plant publishing 900-999 samples a second
+# from the kill on in good minutes; so the recovery is asserted like the watchdog's part.
 
 
 @pytest.mark.parametrize("fault_kind", ["kill-ctc", "stall-supervisor-200ms"])
@@ -176,18 +163,13 @@ def test_faults_realtime_watchdog_zeroes_the_torque_and_the_cell_recovers(tmp_pa
     # the killed CTC's DDS participant announced gone to its peers (its dispose, sent by the supervisor)
     assert run.summary["supervision"]["dds_participants_disposed"] == (1 if fault_kind == "kill-ctc" else 0)
     assert run.summary["loop"]["watchdog_faults"] >= 1
-    try:
-        # the controllers came back and the catch-up stayed inside the torque limit
-        assert last < len(record) - 10 and np.any(record.applied_torque[last + 1:] != 0.0), "no torque after the fault"
-        limit = np.array(load_scenario(str(tmp_path / "faults.yaml")).plant_params.torque_limit_Nm)
-        print(f"largest catch-up command {np.abs(record.command[last + 1:]).max(axis=0)} N m (limit {limit})")
-        assert np.all(np.abs(record.command[last + 1:]) < limit), "the catch-up saturated"
-        assert run.summary["saturated_periods"] == 0, f"{run.summary['saturated_periods']} saturated periods"
-        assert run.summary["loop"]["watchdog_recoveries"] >= 1, "no watchdog recovery"
-    except AssertionError as exc:
-        if fault_kind == "kill-ctc":
-            pytest.xfail(f"{KILLED_CTC_RECOVERY}: {exc}")     # (a no-op under --runxfail: then it fails)
-        raise
+    # the controllers came back and the catch-up stayed inside the torque limit
+    assert last < len(record) - 10 and np.any(record.applied_torque[last + 1:] != 0.0), "no torque after the fault"
+    limit = np.array(load_scenario(str(tmp_path / "faults.yaml")).plant_params.torque_limit_Nm)
+    print(f"largest catch-up command {np.abs(record.command[last + 1:]).max(axis=0)} N m (limit {limit})")
+    assert np.all(np.abs(record.command[last + 1:]) < limit), "the catch-up saturated"
+    assert run.summary["saturated_periods"] == 0, f"{run.summary['saturated_periods']} saturated periods"
+    assert run.summary["loop"]["watchdog_recoveries"] >= 1, "no watchdog recovery"
 
 
 def test_faults_lockstep_killed_controller_is_restarted_and_the_run_succeeds(tmp_path):
