@@ -179,6 +179,25 @@ def test_faults_lockstep_killed_controller_is_restarted_and_the_run_succeeds(tmp
     assert run.summary["crossings_done"] == run.summary["crossings_planned"] and run.summary["success"]
 
 
+def test_faults_lockstep_stalled_controller_is_counted_by_the_watchdog_and_the_run_succeeds(tmp_path):
+    """Lock-step across processes, the CTC stopped (SIGSTOP) for 1.5 s: the plant integrates a period
+    without its answer once per ``lockstep_wait_s`` (0.5 s), holding the last command, and counts each such
+    period as missed in the watchdog (as real time counts misses); the CTC comes back and the run ends
+    with every crossing, inside the torque limit."""
+    def fault():
+        p = node_process("ctc_controller")
+        p.send_signal(signal.SIGSTOP)
+        time.sleep(1.5)
+        p.send_signal(signal.SIGCONT)
+    run, _ = run_with_fault(tmp_path, "lockstep", 0.6, fault)
+    loop = run.summary["loop"]
+    print(f"{loop['watchdog_missed_periods']} periods without an answer, {loop['missed_deadlines']} missed deadlines")
+    assert loop["watchdog_missed_periods"] >= 2 and loop["missed_deadlines"] >= 2, loop
+    assert run.summary["supervision"]["restarts"] == {}             # stopped, not dead
+    assert run.summary["saturated_periods"] == 0
+    assert run.summary["crossings_done"] == run.summary["crossings_planned"] and run.summary["success"]
+
+
 def test_faults_realtime_one_process_stalled_whole_cell_zeroes_the_torque_and_recovers(tmp_path):
     """One process (intra-process bus): the whole cell process stops for 200 ms (a host hiccup, a swap
     storm). On SIGCONT the plant finds 200 elapsed periods: the watchdog holds the last command for its
