@@ -28,7 +28,7 @@ import time
 from pathlib import Path
 
 from fivebar_msgs_py.dds import PROFILE, PROFILE_VARIABLES
-from fivebar_msgs_py.dds.dispose import RECORDS_VARIABLE, send_spdp_dispose, take_participant_record
+from fivebar_msgs_py.dds.dispose import RECORDS_VARIABLE, announce_gone
 
 PUBLISHER = """
 import json, os, sys, time, rclpy
@@ -72,11 +72,8 @@ while time.monotonic() < t_end:
 def kill(victim: subprocess.Popen, records: Path, dispose: bool, domain_id: int) -> None:
     victim.send_signal(signal.SIGKILL)
     victim.wait()
-    prefix = take_participant_record(records, victim.pid)
-    if dispose and prefix is None:
+    if dispose and announce_gone(records, victim.pid, domain_id) is None:
         print("the victim recorded no participant: nothing to dispose", file=sys.stderr)
-    elif dispose:
-        send_spdp_dispose(prefix, domain_id)
     print(f"-- victim killed{'; its participant announced gone' if dispose else ''}", flush=True)
 
 

@@ -53,7 +53,7 @@ import time
 from pathlib import Path
 
 from fivebar_msgs_py.dds import PROFILE, PROFILE_VARIABLES
-from fivebar_msgs_py.dds.dispose import RECORDS_VARIABLE, send_spdp_dispose, take_participant_record
+from fivebar_msgs_py.dds.dispose import RECORDS_VARIABLE, announce_gone
 from fivebar_msgs_py.dds.participant import fresh_participant_id, profile_with_participant_id
 from fivebar_msgs_py.dds.shm import lock_held, remove_zombie_segments
 
@@ -157,9 +157,8 @@ def main() -> int:
                 time.sleep(2.0)
                 victim.send_signal(signal.SIGTERM if args.no_kill else signal.SIGKILL)
                 victim.wait()
-                prefix = take_participant_record(Path(tmp), victim.pid)
-                if args.dispose and prefix is not None:
-                    send_spdp_dispose(prefix, int(env["ROS_DOMAIN_ID"]))
+                if args.dispose:
+                    announce_gone(Path(tmp), victim.pid, int(env["ROS_DOMAIN_ID"]))
                 time.sleep(args.restart_delay)
                 if args.clean_shm:
                     print(f"  {remove_zombie_segments(min_age_s=0.0)}; {remove_zombie_ports()} zombie ports removed",
